@@ -1,0 +1,425 @@
+"""BEAG's adaptive grid graph on fixed-capacity padded arrays (paper Section 4, Algorithms 3, 4, 6).
+
+The graph H = (V, E) lives in `max_nodes` preallocated slots. Edges are a padded neighbour list:
+`neighbors[i, j]` is the j-th out-neighbour of node i (-1 = empty slot) and `base_weight[i, j]`
+its weight w(i, neighbors[i, j]) from a pluggable distance function (Eq. 4). Valid neighbour
+entries of a row are always packed at the front. Nodes in the cut set V_u are not deleted: their
+incoming edges are priced out at plan time (Eq. 5, Algorithm 3), so refinement can reopen them.
+
+Capacity: refinement that would need more node slots than `max_nodes`, or more neighbour slots
+than `max_degree` for any row, does nothing and increments `refine_refusals`. Nothing is ever
+overwritten silently.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+from collections.abc import Callable
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+
+DistanceFn = Callable[[jax.Array, jax.Array], jax.Array]
+"""Batched d(u, v): (E, K) float32 x (E, K) float32 -> (E,) float32, non-negative."""
+
+LAYOUTS = ("grid", "random")
+CONNECTIVITIES = ("linf", "axis")
+
+
+@dataclasses.dataclass(frozen=True)
+class GraphConfig:
+    """Static description of the graph. All fields are Python values, never traced."""
+
+    max_nodes: int = 512
+    """Node capacity N (padded slots). Refinement beyond it is refused and counted."""
+    max_degree: int = 32
+    """Neighbour slots D per node. Refinement that would overflow a row is refused and counted."""
+    layout: str = "grid"
+    """'grid' (Algorithm 4) or 'random' (uniform nodes, the paper's Figure 8d ablation)."""
+    delta0: float = 4.0
+    """Initial grid interval delta_0 (paper: 4 for every AntMaze)."""
+    grid_origin: tuple[float, ...] | None = None
+    """First grid coordinate per axis; None = the goal box's lower bound L (Algorithm 4)."""
+    connectivity: str = "linf"
+    """'linf': edges where ||u-v||_inf = delta (8 neighbours in 2-D, 26 in 3-D, the paper);
+    'axis': only axis-aligned neighbours (4 in 2-D, 6 in 3-D, the released code)."""
+    num_random_nodes: int = 0
+    """Node count for layout='random'."""
+    random_edge_radius: float = 2.02
+    """Euclidean edge radius for layout='random' (the released U-maze uses 2.02)."""
+    refine_bounds_margin: float = 0.0
+    """Refined nodes may lie this far outside [goal_low, goal_high]."""
+    tolerance: float = 1e-3
+    """Two points closer than this (L_inf) are the same node."""
+
+    def validate(self, goal_low: np.ndarray, goal_high: np.ndarray) -> None:
+        if self.layout not in LAYOUTS:
+            raise ValueError(f"graph.layout={self.layout!r}; allowed: {LAYOUTS}")
+        if self.connectivity not in CONNECTIVITIES:
+            raise ValueError(f"graph.connectivity={self.connectivity!r}; allowed: {CONNECTIVITIES}")
+        if not self.delta0 > 0:
+            raise ValueError(f"graph.delta0={self.delta0}; must be > 0")
+        if self.max_degree < 1:
+            raise ValueError(f"graph.max_degree={self.max_degree}; must be >= 1")
+        if self.layout == "random" and self.num_random_nodes < 1:
+            raise ValueError(
+                f"graph.num_random_nodes={self.num_random_nodes}; layout='random' needs >= 1"
+            )
+        n0 = self.initial_num_nodes(goal_low, goal_high)
+        if n0 > self.max_nodes:
+            raise ValueError(
+                f"graph.max_nodes={self.max_nodes} is smaller than the initial graph "
+                f"({n0} nodes for delta0={self.delta0} over [{list(goal_low)}, {list(goal_high)}])"
+            )
+        if self.layout == "grid":
+            k = len(goal_low)
+            need = 3**k - 1 if self.connectivity == "linf" else 2 * k
+            if self.max_degree < need:
+                raise ValueError(
+                    f"graph.max_degree={self.max_degree} < {need}, the grid's initial degree"
+                )
+
+    def axis_values(self, goal_low: np.ndarray, goal_high: np.ndarray) -> list[np.ndarray]:
+        """Algorithm 4's per-axis values: x = L, L + delta0, ... while x < U."""
+        origin = goal_low if self.grid_origin is None else np.asarray(self.grid_origin)
+        axes = []
+        for lo, hi in zip(origin, goal_high, strict=True):
+            n = int(np.floor((hi - lo) / self.delta0 - 1e-9)) + 1
+            axes.append(lo + self.delta0 * np.arange(max(n, 0)))
+        return axes
+
+    def initial_num_nodes(self, goal_low: np.ndarray, goal_high: np.ndarray) -> int:
+        if self.layout == "random":
+            return self.num_random_nodes
+        return int(np.prod([len(a) for a in self.axis_values(goal_low, goal_high)]))
+
+
+@struct.dataclass
+class GraphState:
+    pos: jax.Array  # (N, K) float32, node coordinates in goal space
+    active: jax.Array  # (N,) bool, slot in use
+    interval: jax.Array  # (N,) float32, local grid interval delta_v
+    attempts: jax.Array  # (N,) int32, n_v^a
+    successes: jax.Array  # (N,) int32, n_v^s
+    cut: jax.Array  # (N,) bool, unattained set V_u (Algorithm 3 removal)
+    refine_count: jax.Array  # (N,) int32, times chosen for refinement (breadth-first order)
+    neighbors: jax.Array  # (N, D) int32, out-neighbours, -1 = empty, packed at the front
+    base_weight: jax.Array  # (N, D) float32, d(u, v) per edge; inf where empty
+    num_nodes: jax.Array  # () int32, next free slot
+    num_refinements: jax.Array  # () int32, successful refinements
+    refine_refusals: jax.Array  # () int32, refinements refused for lack of capacity
+    refine_requests: jax.Array  # () int32, FindPath calls that found no path avoiding V_u
+
+    @property
+    def degree(self) -> jax.Array:
+        return jnp.sum(self.neighbors >= 0, axis=-1)
+
+
+def euclidean_distance(u: jax.Array, v: jax.Array) -> jax.Array:
+    """The released code's edge weight: ||u - v||_2."""
+    return jnp.linalg.norm(u - v, axis=-1)
+
+
+def constant_distance(value: float) -> DistanceFn:
+    """The released code's U-maze weight: a constant per edge (2.0 there)."""
+    return lambda u, v: jnp.full(u.shape[:-1], value, jnp.float32)
+
+
+def _linf(a: np.ndarray) -> np.ndarray:
+    return np.max(np.abs(a), axis=-1)
+
+
+def _is_neighbour_offset(diff: np.ndarray, step: float, connectivity: str, tol: float) -> np.ndarray:
+    """Lattice adjacency at interval `step`: ||diff||_inf = step (linf) or one axis only (axis)."""
+    on_lattice = np.all(np.abs(np.round(diff / step) * step - diff) < tol, axis=-1)
+    linf_ok = np.abs(_linf(diff) - step) < tol
+    if connectivity == "axis":
+        linf_ok &= np.sum(np.abs(diff) > tol, axis=-1) == 1
+    return on_lattice & linf_ok
+
+
+def init_graph(
+    cfg: GraphConfig, goal_low: np.ndarray, goal_high: np.ndarray, key: jax.Array | None = None
+) -> GraphState:
+    """Algorithm 4 (grid) or a uniformly random node set (Figure 8d), built host-side once.
+
+    The construction is static given the config (the random layout only needs `key`), so it is
+    built with numpy and returned as device arrays; weights start Euclidean until the first
+    `update_weights`.
+    """
+    goal_low = np.asarray(goal_low, np.float64)
+    goal_high = np.asarray(goal_high, np.float64)
+    cfg.validate(goal_low, goal_high)
+    k = len(goal_low)
+    n, d = cfg.max_nodes, cfg.max_degree
+    if cfg.layout == "grid":
+        axes = cfg.axis_values(goal_low, goal_high)
+        pts = np.array(list(itertools.product(*axes)), np.float64).reshape(-1, k)
+        diff = pts[None, :, :] - pts[:, None, :]
+        adj = _is_neighbour_offset(diff, cfg.delta0, cfg.connectivity, cfg.tolerance)
+    else:
+        if key is None:
+            raise ValueError("layout='random' needs a PRNG key")
+        pts = np.asarray(
+            jax.random.uniform(
+                key, (cfg.num_random_nodes, k), minval=goal_low, maxval=goal_high
+            ),
+            np.float64,
+        )
+        dist = np.linalg.norm(pts[None] - pts[:, None], axis=-1)
+        adj = (dist <= cfg.random_edge_radius) & ~np.eye(len(pts), dtype=bool)
+    n0 = len(pts)
+    degree = adj.sum(1)
+    if degree.max(initial=0) > d:
+        raise ValueError(
+            f"graph.max_degree={d} < {int(degree.max())}, the initial graph's largest degree"
+        )
+    neighbors = -np.ones((n, d), np.int32)
+    for i in range(n0):
+        nb = np.nonzero(adj[i])[0]
+        neighbors[i, : len(nb)] = nb
+    pos = np.zeros((n, k), np.float32)
+    pos[:n0] = pts
+    active = np.zeros(n, bool)
+    active[:n0] = True
+    interval = np.zeros(n, np.float32)
+    interval[:n0] = cfg.delta0 if cfg.layout == "grid" else cfg.random_edge_radius
+    gs = GraphState(
+        pos=jnp.asarray(pos),
+        active=jnp.asarray(active),
+        interval=jnp.asarray(interval),
+        attempts=jnp.zeros(n, jnp.int32),
+        successes=jnp.zeros(n, jnp.int32),
+        cut=jnp.zeros(n, bool),
+        refine_count=jnp.zeros(n, jnp.int32),
+        neighbors=jnp.asarray(neighbors),
+        base_weight=jnp.full((n, d), jnp.inf, jnp.float32),
+        num_nodes=jnp.asarray(n0, jnp.int32),
+        num_refinements=jnp.zeros((), jnp.int32),
+        refine_refusals=jnp.zeros((), jnp.int32),
+        refine_requests=jnp.zeros((), jnp.int32),
+    )
+    return update_weights(gs, euclidean_distance)
+
+
+def update_weights(gs: GraphState, distance_fn: DistanceFn) -> GraphState:
+    """Eq. 4: w(u, v) = d~(u, v) for every edge, one batched call of `distance_fn`.
+
+    Algorithm 5 recomputes all weights at each FindPath; the trainer calls this on a fixed
+    schedule instead (see `TrainConfig.weight_refresh_steps`), since under `vmap` an on-demand
+    call would run every step.
+    """
+    n, d = gs.neighbors.shape
+    valid = gs.neighbors >= 0
+    u = jnp.broadcast_to(gs.pos[:, None, :], (n, d, gs.pos.shape[-1]))
+    v = gs.pos[jnp.maximum(gs.neighbors, 0)]
+    w = distance_fn(u.reshape(n * d, -1), v.reshape(n * d, -1)).reshape(n, d)
+    w = jnp.maximum(w.astype(jnp.float32), 0.0)
+    return gs.replace(base_weight=jnp.where(valid, w, jnp.inf))
+
+
+def record_outcomes(
+    gs: GraphState, node: jax.Array, reached: jax.Array, failed: jax.Array, tau_n: jax.Array | int
+) -> GraphState:
+    """Algorithm 1's counters and Algorithm 3's cut, for a batch of events of one step.
+
+    Args:
+      node: (B,) int32, the waypoint each event is about (ignored where neither flag is set).
+      reached: (B,) bool, the waypoint was reached within the reach radius: n^a, n^s += 1.
+      failed: (B,) bool, it was not reached within tau_t steps: n^a += 1.
+      tau_n: failure-count threshold; a node is cut (V_u) once n^a > tau_n with n^s = 0.
+
+    Events of the B parallel environments are summed, then the cut rule is applied once, so the
+    result does not depend on the order of the environments.
+    """
+    n = gs.active.shape[0]
+    idx = jnp.where(reached | failed, node, n)  # n = out of range -> dropped
+    attempts = gs.attempts.at[idx].add(1, mode="drop")
+    successes = gs.successes.at[jnp.where(reached, node, n)].add(1, mode="drop")
+    cut = gs.cut | (gs.active & (attempts > tau_n) & (successes == 0))
+    return gs.replace(attempts=attempts, successes=successes, cut=cut)
+
+
+def _lattice_offsets(k: int) -> np.ndarray:
+    """Eq. 6's 5^K lattice offsets in units of the new interval: {-2, -1, 0, 1, 2}^K."""
+    return np.array(list(itertools.product(range(-2, 3), repeat=k)), np.float32)
+
+
+def choose_refinement_node(gs: GraphState, key: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """Algorithm 6's choice: among V_u, the largest interval, then least often refined, ties at
+    random (breadth-first: coarsest, least-tried first). Returns (node, any_candidate)."""
+    cand = gs.cut & gs.active
+    big = jnp.max(jnp.where(cand, gs.interval, -jnp.inf))
+    cand &= gs.interval >= big
+    fewest = jnp.min(jnp.where(cand, gs.refine_count, jnp.iinfo(jnp.int32).max))
+    cand &= gs.refine_count == fewest
+    noise = jax.random.uniform(key, cand.shape)
+    node = jnp.argmax(jnp.where(cand, noise, -1.0)).astype(jnp.int32)
+    return node, jnp.any(cand)
+
+
+def make_refine(
+    cfg: GraphConfig, goal_low: np.ndarray, goal_high: np.ndarray
+) -> Callable[[GraphState, jax.Array], GraphState]:
+    """Builds Algorithm 6 (adaptive grid refinement, Eq. 6) as a pure `refine(gs, key)`.
+
+    The chosen node u' leaves V_u, its interval halves (delta' = delta/2) and its counters
+    restart at 0. The 5^K lattice u' + delta' * {-2..2}^K is added, skipping points that already
+    exist (within `cfg.tolerance`) or lie outside the goal box; every pair of lattice points at
+    L_inf distance delta' (axis-aligned only for 'axis' connectivity) is joined in both
+    directions unless already joined, existing nodes included. New nodes get delta', counters 0.
+    New edges get Euclidean weights until the next `update_weights`. If the new nodes or edges
+    do not fit the capacity, nothing changes and `refine_refusals` counts it.
+    """
+    k = len(goal_low)
+    offsets = _lattice_offsets(k)  # (M, K)
+    m = offsets.shape[0]
+    lat_adj = _is_neighbour_offset(
+        offsets[None, :, :] - offsets[:, None, :], 1.0, cfg.connectivity, 1e-6
+    )  # (M, M) static lattice adjacency
+    lo = jnp.asarray(goal_low, jnp.float32) - cfg.refine_bounds_margin
+    hi = jnp.asarray(goal_high, jnp.float32) + cfg.refine_bounds_margin
+    tol = cfg.tolerance
+    offsets_j = jnp.asarray(offsets)
+    lat_adj_j = jnp.asarray(lat_adj)
+
+    def refine(gs: GraphState, key: jax.Array) -> GraphState:
+        n, d = gs.neighbors.shape
+        u, has_candidate = choose_refinement_node(gs, key)
+        new_delta = gs.interval[u] / 2
+        pts = gs.pos[u] + new_delta * offsets_j  # (M, K)
+
+        close = jnp.all(jnp.abs(pts[:, None, :] - gs.pos[None, :, :]) < tol, -1) & gs.active
+        exists = jnp.any(close, axis=1)
+        existing_idx = jnp.argmax(close, axis=1).astype(jnp.int32)
+        inside = jnp.all((pts >= lo - tol) & (pts <= hi + tol), axis=-1)
+        is_new = ~exists & inside
+        valid = exists | is_new
+        new_rank = jnp.cumsum(is_new) - 1
+        slot = jnp.where(exists, existing_idx, gs.num_nodes + new_rank).astype(jnp.int32)
+        num_new = jnp.sum(is_new)
+        fits_nodes = gs.num_nodes + num_new <= n
+
+        # Candidate edges a -> b inside the lattice, minus those already present.
+        safe_slot = jnp.where(valid, jnp.minimum(slot, n - 1), 0)
+        rows = jnp.where(exists[:, None], gs.neighbors[safe_slot], -1)  # (M, D) current nbrs
+        present = jnp.any(rows[:, None, :] == slot[None, :, None], axis=-1)  # (M, M)
+        want = lat_adj_j & valid[:, None] & valid[None, :] & ~present
+        deg = jnp.where(exists, jnp.sum(rows >= 0, -1), 0)
+        add_rank = jnp.cumsum(want, axis=1) - 1
+        col = deg[:, None] + add_rank
+        fits_degree = jnp.all(jnp.where(want, col < d, True))
+        ok = has_candidate & fits_nodes & fits_degree
+
+        row_idx = jnp.where(want & ok, safe_slot[:, None], n)  # n -> dropped
+        neighbors = gs.neighbors.at[row_idx, jnp.minimum(col, d - 1)].set(
+            jnp.broadcast_to(slot[None, :], (m, m)), mode="drop"
+        )
+        edge_len = jnp.linalg.norm(pts[:, None, :] - pts[None, :, :], axis=-1)
+        base_weight = gs.base_weight.at[row_idx, jnp.minimum(col, d - 1)].set(
+            edge_len, mode="drop"
+        )
+        new_idx = jnp.where(is_new & ok, slot, n)
+        pos = gs.pos.at[new_idx].set(pts, mode="drop")
+        active = gs.active.at[new_idx].set(True, mode="drop")
+        interval = gs.interval.at[new_idx].set(new_delta, mode="drop")
+        attempts = gs.attempts.at[new_idx].set(0, mode="drop")
+        successes = gs.successes.at[new_idx].set(0, mode="drop")
+        cut = gs.cut.at[new_idx].set(False, mode="drop")
+        refine_count = gs.refine_count.at[new_idx].set(0, mode="drop")
+        # u' itself: out of V_u, interval halved, counters restarted, chosen once more.
+        u_idx = jnp.where(ok, u, n)
+        interval = interval.at[u_idx].set(new_delta, mode="drop")
+        attempts = attempts.at[u_idx].set(0, mode="drop")
+        successes = successes.at[u_idx].set(0, mode="drop")
+        cut = cut.at[u_idx].set(False, mode="drop")
+        refine_count = refine_count.at[u_idx].add(1, mode="drop")
+        return gs.replace(
+            pos=pos,
+            active=active,
+            interval=interval,
+            attempts=attempts,
+            successes=successes,
+            cut=cut,
+            refine_count=refine_count,
+            neighbors=neighbors,
+            base_weight=base_weight,
+            num_nodes=jnp.where(ok, gs.num_nodes + num_new, gs.num_nodes).astype(jnp.int32),
+            num_refinements=gs.num_refinements + ok.astype(jnp.int32),
+            refine_refusals=gs.refine_refusals + (has_candidate & ~ok).astype(jnp.int32),
+        )
+
+    return refine
+
+
+def bellman_ford(
+    neighbors: jax.Array, weights: jax.Array, init_dist: jax.Array
+) -> tuple[jax.Array, jax.Array, jax.Array]:
+    """Multi-source Bellman-Ford on a padded out-neighbour list (Jacobi relaxation).
+
+    Args:
+      neighbors: (N, D) int32, -1 = no edge.
+      weights: (N, D) float32, non-negative; inf = no edge.
+      init_dist: (N,) float32, the cost of starting at each node (inf = not a source).
+
+    Returns:
+      dist (N,) float32, parent (N,) int32 (-1 at sources and where unreachable) and hops (N,)
+      int32 (edges from the source). Parents change only on strict improvement, so the parent
+      graph is a tree even with zero-weight cycles.
+    """
+    n = neighbors.shape[0]
+    valid = (neighbors >= 0) & jnp.isfinite(weights)
+    target = jnp.where(valid, neighbors, n)  # n = sink row, dropped
+    src = jnp.broadcast_to(jnp.arange(n, dtype=jnp.int32)[:, None], neighbors.shape)
+
+    def relax(carry):
+        dist, parent, hops, _, it = carry
+        cand = jnp.where(valid, dist[:, None] + weights, jnp.inf)
+        best = jnp.full(n + 1, jnp.inf, dist.dtype).at[target].min(cand)[:n]
+        improved = best < dist
+        # Smallest source index among the edges achieving the new minimum (deterministic).
+        achieves = valid & (cand == best[jnp.minimum(target, n - 1)]) & improved[
+            jnp.minimum(target, n - 1)
+        ]
+        who = jnp.full(n + 1, n, jnp.int32).at[jnp.where(achieves, target, n)].min(src)[:n]
+        who_safe = jnp.minimum(who, n - 1)
+        parent = jnp.where(improved, who_safe, parent)
+        hops = jnp.where(improved, hops[who_safe] + 1, hops)
+        dist = jnp.where(improved, best, dist)
+        return dist, parent, hops, jnp.any(improved), it + 1
+
+    def cond(carry):
+        return carry[3] & (carry[4] < n)
+
+    init = (
+        init_dist.astype(jnp.float32),
+        jnp.full(n, -1, jnp.int32),
+        jnp.zeros(n, jnp.int32),
+        jnp.array(True),
+        jnp.array(0, jnp.int32),
+    )
+    dist, parent, hops, _, _ = jax.lax.while_loop(cond, relax, init)
+    return dist, parent, hops
+
+
+def shortest_paths(
+    neighbors: jax.Array, weights: jax.Array, source: jax.Array
+) -> tuple[jax.Array, jax.Array]:
+    """Single-source shortest paths (the planner's kernel; agrees with scipy's dijkstra).
+
+    Args:
+      neighbors: (N, D) int32; edge i -> neighbors[i, j]; -1 = no edge.
+      weights: (N, D) float32; cost of that edge; inf = no edge. Must be >= 0.
+      source: () int32.
+
+    Returns:
+      dist: (N,) float32, inf where unreachable. parent: (N,) int32, -1 at the source and where
+      unreachable. Works under jit and vmap.
+    """
+    n = neighbors.shape[0]
+    init = jnp.full(n, jnp.inf, jnp.float32).at[source].set(0.0)
+    dist, parent, _ = bellman_ford(neighbors, weights, init)
+    return dist, parent

@@ -1,0 +1,206 @@
+"""FindPath (paper Algorithm 5): attach phi(s) and g to the grid, shortest path, padded waypoints.
+
+Removed nodes are priced in tiers instead of with a literal infinity, so one Bellman-Ford run
+answers three questions at once (Eq. 5 semantics):
+
+- a path of cost < `removed_penalty` avoids both V_u and this episode's removals H' (status 0);
+- a path of cost < `cut_penalty` avoids V_u but must retry a node removed this episode (status 1);
+- otherwise every route needs a node of V_u (status 2): FindPath asks for a refinement
+  (Algorithm 6) and, until one lands, returns the route through the fewest cut nodes, which is
+  what a shortest-path search over infinite weights returns in the paper.
+
+The released-code preset instead prices removed and cut nodes at a flat 1000 (`flat_penalty`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from beag_jax.graph import DistanceFn, GraphState, bellman_ford
+
+ATTACH_RULES = ("interval", "radius")
+
+STATUS_CLEAN = 0
+STATUS_RETRIES_REMOVED = 1
+STATUS_NEEDS_CUT = 2
+
+
+@dataclasses.dataclass(frozen=True)
+class PlannerConfig:
+    max_path_len: int = 64
+    """Waypoint slots; a longer path keeps its first `max_path_len` nodes (the agent replans
+    when it runs out)."""
+    attach_rule: str = "interval"
+    """'interval': phi(s) links to nodes v with ||phi(s) - v||_inf <= delta_v, g from nodes with
+    ||v - g||_inf <= delta_v (Definition 5.3's ||g0 - g1||_inf <= delta), weights from the
+    distance function, plus a direct phi(s) -> g edge when ||phi(s) - g||_inf <= delta0.
+    'radius': the released code, Euclidean radius `attach_radius`, weight `attach_weight`."""
+    attach_radius: float = 2.0
+    attach_weight: float = 1.0
+    direct_radius: float = 0.0
+    """For 'interval': the direct-edge L_inf radius (set to delta0 by presets)."""
+    removed_penalty: float = 1e4
+    """Added to an edge into a node removed for this episode (H')."""
+    cut_penalty: float = 1e7
+    """Added to an edge into a node of V_u; a path at or above it 'needs V_u'."""
+    flat_penalty: float | None = None
+    """If set (released code: 1000), removed and cut nodes both cost this flat weight and no
+    refinement is ever requested by FindPath."""
+
+    def validate(self) -> None:
+        if self.attach_rule not in ATTACH_RULES:
+            raise ValueError(f"planner.attach_rule={self.attach_rule!r}; allowed: {ATTACH_RULES}")
+        if self.max_path_len < 1:
+            raise ValueError(f"planner.max_path_len={self.max_path_len}; must be >= 1")
+        if not 0 < self.removed_penalty < self.cut_penalty:
+            raise ValueError(
+                "planner penalties must satisfy 0 < removed_penalty < cut_penalty; got "
+                f"{self.removed_penalty}, {self.cut_penalty}"
+            )
+
+
+class Path(NamedTuple):
+    nodes: jax.Array  # (P,) int32, v_1..v_n then -1
+    waypoints: jax.Array  # (P, K) float32, node positions, then g repeated
+    length: jax.Array  # () int32, n (nodes before g)
+    cost: jax.Array  # () float32, total path cost including penalties
+    status: jax.Array  # () int32, STATUS_* above
+
+
+def effective_weights(
+    cfg: PlannerConfig, gs: GraphState, removed: jax.Array
+) -> jax.Array:
+    """Eq. 5 with Algorithm 3's removal: price edges into cut / removed nodes. (N, D)."""
+    nb = jnp.maximum(gs.neighbors, 0)
+    return gs.base_weight + node_penalty(cfg, gs, removed)[nb]
+
+
+def node_penalty(cfg: PlannerConfig, gs: GraphState, removed: jax.Array) -> jax.Array:
+    """(N,) float32 penalty for entering each node; inf for empty slots."""
+    if cfg.flat_penalty is not None:
+        pen = jnp.where(gs.cut | removed, cfg.flat_penalty, 0.0)
+    else:
+        pen = jnp.where(gs.cut, cfg.cut_penalty, jnp.where(removed, cfg.removed_penalty, 0.0))
+    return jnp.where(gs.active, pen, jnp.inf)
+
+
+def _attach(cfg, gs, start, goal, distance_fn):
+    """Start->node and node->goal edge costs (N,), and the direct start->goal cost ()."""
+    k_start = jnp.broadcast_to(start, gs.pos.shape)
+    k_goal = jnp.broadcast_to(goal, gs.pos.shape)
+    if cfg.attach_rule == "interval":
+        near_s = jnp.max(jnp.abs(gs.pos - start), -1) <= gs.interval + 1e-6
+        near_g = jnp.max(jnp.abs(gs.pos - goal), -1) <= gs.interval + 1e-6
+        d_s = distance_fn(k_start, gs.pos)
+        d_g = distance_fn(gs.pos, k_goal)
+        direct_ok = jnp.max(jnp.abs(goal - start)) <= cfg.direct_radius
+        d_direct = distance_fn(start[None], goal[None])[0]
+    else:
+        near_s = jnp.linalg.norm(gs.pos - start, axis=-1) < cfg.attach_radius
+        near_g = jnp.linalg.norm(gs.pos - goal, axis=-1) < cfg.attach_radius
+        d_s = d_g = jnp.full(gs.active.shape, cfg.attach_weight)
+        direct_ok = jnp.linalg.norm(goal - start) < cfg.attach_radius
+        d_direct = jnp.asarray(cfg.attach_weight, jnp.float32)
+    # Fallback so that phi(s) and g always attach: the nearest active node.
+    far = jnp.where(gs.active, jnp.linalg.norm(gs.pos - start, axis=-1), jnp.inf)
+    near_s = jnp.where(jnp.any(near_s & gs.active), near_s, far <= jnp.min(far))
+    far_g = jnp.where(gs.active, jnp.linalg.norm(gs.pos - goal, axis=-1), jnp.inf)
+    near_g = jnp.where(jnp.any(near_g & gs.active), near_g, far_g <= jnp.min(far_g))
+    d_s = jnp.where(near_s & gs.active, jnp.maximum(d_s, 0.0), jnp.inf)
+    d_g = jnp.where(near_g & gs.active, jnp.maximum(d_g, 0.0), jnp.inf)
+    d_direct = jnp.where(direct_ok, jnp.maximum(d_direct, 0.0), jnp.inf)
+    return d_s, d_g, d_direct
+
+
+def make_find_path(
+    cfg: PlannerConfig, distance_fn: DistanceFn
+) -> Callable[[GraphState, jax.Array, jax.Array, jax.Array], Path]:
+    """Builds `find_path(gs, start, goal, removed) -> Path` (Algorithm 5 without the refine
+    loop; the caller refines on STATUS_NEEDS_CUT, see `make_plan_with_refinement`).
+
+    Args of find_path: start (K,) = phi(s); goal (K,) = g; removed (N,) bool = this episode's H'.
+    """
+    cfg.validate()
+
+    def find_path(gs: GraphState, start: jax.Array, goal: jax.Array, removed: jax.Array) -> Path:
+        n = gs.active.shape[0]
+        p = cfg.max_path_len
+        penalty = node_penalty(cfg, gs, removed)
+        weights = effective_weights(cfg, gs, removed)
+        d_s, d_g, d_direct = _attach(cfg, gs, start, goal, distance_fn)
+        dist, parent, hops = bellman_ford(gs.neighbors, weights, d_s + penalty)
+        through = dist + d_g
+        last = jnp.argmin(through).astype(jnp.int32)
+        best = through[last]
+        use_direct = d_direct <= best
+        cost = jnp.minimum(best, d_direct)
+        length = jnp.where(use_direct, 0, hops[last] + 1).astype(jnp.int32)
+
+        # Walk parents back from `last`, writing each node at its hop index (first P kept).
+        def body(carry):
+            node, nodes = carry
+            h = hops[node]
+            nodes = nodes.at[jnp.where(h < p, h, p)].set(node, mode="drop")
+            return parent[node], nodes
+
+        def cond(carry):
+            return carry[0] >= 0
+
+        start_node = jnp.where(use_direct | ~jnp.isfinite(cost), -1, last)
+        _, nodes = jax.lax.while_loop(cond, body, (start_node, jnp.full(p, -1, jnp.int32)))
+        length = jnp.where(jnp.isfinite(cost), jnp.minimum(length, p), 0)
+        in_path = jnp.arange(p) < length
+        waypoints = jnp.where(in_path[:, None], gs.pos[jnp.maximum(nodes, 0)], goal[None, :])
+        nodes = jnp.where(in_path, nodes, -1)
+        if cfg.flat_penalty is not None:
+            status = jnp.where(cost >= cfg.flat_penalty, STATUS_RETRIES_REMOVED, STATUS_CLEAN)
+        else:
+            status = jnp.where(
+                cost >= cfg.cut_penalty,
+                STATUS_NEEDS_CUT,
+                jnp.where(cost >= cfg.removed_penalty, STATUS_RETRIES_REMOVED, STATUS_CLEAN),
+            )
+        return Path(nodes, waypoints, length, cost, status.astype(jnp.int32))
+
+    return find_path
+
+
+def make_plan_with_refinement(
+    find_path: Callable[..., Path],
+    refine: Callable[[GraphState, jax.Array], GraphState],
+    update_weights_fn: Callable[[GraphState], GraphState],
+    max_refinements: int,
+) -> Callable[[GraphState, jax.Array, jax.Array, jax.Array, jax.Array], tuple[GraphState, Path]]:
+    """Algorithm 5 in full: while every route needs V_u, refine (Algorithm 6), recompute the
+    weights and search again, at most `max_refinements` times per call."""
+
+    def plan(gs, start, goal, removed, key):
+        def cond(carry):
+            gs, path, i, _ = carry
+            return (path.status == STATUS_NEEDS_CUT) & (i < max_refinements) & jnp.any(gs.cut)
+
+        def body(carry):
+            gs, _, i, key = carry
+            key, key_refine = jax.random.split(key)
+            before = gs.num_refinements
+            gs = update_weights_fn(refine(gs, key_refine))
+            path = find_path(gs, start, goal, removed)
+            # A refused refinement cannot change the answer: stop instead of looping.
+            i = jnp.where(gs.num_refinements > before, i + 1, max_refinements)
+            return gs, path, i, key
+
+        path = find_path(gs, start, goal, removed)
+        gs = gs.replace(
+            refine_requests=gs.refine_requests + (path.status == STATUS_NEEDS_CUT).astype(
+                jnp.int32
+            )
+        )
+        gs, path, _, _ = jax.lax.while_loop(cond, body, (gs, path, jnp.int32(0), key))
+        return gs, path
+
+    return plan

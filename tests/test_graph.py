@@ -1,0 +1,287 @@
+"""Grid construction, shortest paths against scipy, bookkeeping and refinement (Alg. 3, 4, 6)."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+import scipy.sparse as sp
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.sparse.csgraph import dijkstra
+
+from beag_jax import graph as G
+
+BOXES = {
+    "u": ((-4, -4), (20, 20)),
+    "s": ((-4, -4), (36, 36)),
+    "pi": ((-12, -4), (28, 36)),
+    "complex": ((-4, -4), (52, 52)),
+}
+
+
+@pytest.mark.parametrize("maze,expected", [("u", 36), ("s", 100), ("pi", 100), ("complex", 196)])
+def test_initial_node_counts_match_paper(maze, expected):
+    lo, hi = (np.array(b, float) for b in BOXES[maze])
+    cfg = G.GraphConfig(max_nodes=256)
+    gs = G.init_graph(cfg, lo, hi)
+    assert int(gs.num_nodes) == expected == cfg.initial_num_nodes(lo, hi)
+
+
+def test_grid_edges_are_linf_delta0_neighbours():
+    lo, hi = np.array([-4.0, -4.0]), np.array([20.0, 20.0])
+    gs = G.init_graph(G.GraphConfig(max_nodes=64), lo, hi)
+    pos = np.asarray(gs.pos)[:36]
+    nb = np.asarray(gs.neighbors)[:36]
+    for i in range(36):
+        got = set(nb[i][nb[i] >= 0].tolist())
+        want = {
+            j for j in range(36)
+            if j != i and np.isclose(np.max(np.abs(pos[i] - pos[j])), 4.0)
+        }
+        assert got == want
+    assert sorted(set(np.asarray(gs.degree)[:36].tolist())) == [3, 5, 8]
+    # 3-D: 26 neighbours for an interior node; axis connectivity: 4 in 2-D.
+    gs3 = G.init_graph(G.GraphConfig(max_nodes=256, delta0=0.4, max_degree=32),
+                       -np.ones(3), np.ones(3))
+    assert int(gs3.num_nodes) == 125 and int(jnp.max(gs3.degree)) == 26
+    gs4 = G.init_graph(G.GraphConfig(max_nodes=64, connectivity="axis"), lo, hi)
+    assert int(jnp.max(gs4.degree)) == 4
+
+
+def test_released_odd_grid_and_random_layout(key):
+    cfg = G.GraphConfig(max_nodes=256, delta0=2.0, grid_origin=(-5.0, -5.0), connectivity="axis")
+    gs = G.init_graph(cfg, np.array([-4.0, -4]), np.array([22.0, 22]))
+    assert int(gs.num_nodes) == 196  # arange(-5, 22, 2)^2 (released Bottleneck)
+    rnd = G.GraphConfig(max_nodes=900, layout="random", num_random_nodes=800, max_degree=64)
+    gr = G.init_graph(rnd, np.array([-4.0, -4]), np.array([20.0, 20]), key)
+    assert int(gr.num_nodes) == 800
+    p = np.asarray(gr.pos)[:800]
+    assert p.min() >= -4 and p.max() <= 20
+
+
+@pytest.mark.parametrize(
+    "kw,match",
+    [
+        ({"delta0": 0.0}, "delta0"),
+        ({"max_nodes": 10}, "max_nodes"),
+        ({"layout": "hex"}, "layout"),
+        ({"connectivity": "king"}, "connectivity"),
+        ({"max_degree": 4}, "max_degree"),
+    ],
+)
+def test_bad_config_is_refused_with_the_field_name(kw, match):
+    with pytest.raises(ValueError, match=match):
+        G.init_graph(G.GraphConfig(**{"max_nodes": 64, **kw}), np.array([-4.0, -4]),
+                     np.array([20.0, 20]))
+
+
+def _random_graph(rng, n, d, p_edge, zero_frac):
+    neighbors = -np.ones((n, d), np.int32)
+    weights = np.full((n, d), np.inf, np.float32)
+    for i in range(n):
+        cand = rng.permutation(n)[:d]
+        keep = rng.random(d) < p_edge
+        cols = cand[keep]
+        neighbors[i, : len(cols)] = cols
+        w = rng.uniform(0.0, 10.0, len(cols)).astype(np.float32)
+        w[rng.random(len(cols)) < zero_frac] = 0.0
+        weights[i, : len(cols)] = w
+    return neighbors, weights
+
+
+def _scipy_reference(neighbors, weights, source):
+    n = neighbors.shape[0]
+    rows, cols = np.nonzero(neighbors >= 0)
+    tgt = neighbors[rows, cols]
+    w = weights[rows, cols].astype(np.float64)
+    dense = np.full((n, n), np.inf)
+    for r, t, ww in zip(rows, tgt, w, strict=True):  # keep the cheapest of parallel edges
+        dense[r, t] = min(dense[r, t], ww)
+    r, c = np.nonzero(np.isfinite(dense))
+    # csgraph treats explicit zeros as edges only in this form:
+    mat = sp.csr_matrix((dense[r, c], (r, c)), shape=(n, n))
+    return dijkstra(mat, directed=True, indices=source)
+
+
+_sp_jit = jax.jit(G.shortest_paths)
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    seed=st.integers(0, 10_000),
+    n=st.integers(1, 40),
+    d=st.integers(1, 6),
+    p_edge=st.floats(0.0, 1.0),
+    zero_frac=st.sampled_from([0.0, 0.3, 1.0]),
+)
+def test_shortest_paths_agree_with_scipy(seed, n, d, p_edge, zero_frac):
+    rng = np.random.default_rng(seed)
+    d = min(d, n)
+    neighbors, weights = _random_graph(rng, n, d, p_edge, zero_frac)
+    # Pad every graph to one shape so the kernel compiles once (padding is part of the test).
+    pad_n, pad_d = 40, 6
+    nb = -np.ones((pad_n, pad_d), np.int32)
+    wt = np.full((pad_n, pad_d), np.inf, np.float32)
+    nb[:n, :d], wt[:n, :d] = neighbors, weights
+    source = int(rng.integers(n))
+    dist, parent = _sp_jit(jnp.asarray(nb), jnp.asarray(wt), jnp.int32(source))
+    dist, parent = np.asarray(dist)[:n], np.asarray(parent)[:n]
+    ref = _scipy_reference(neighbors, weights, source)
+    np.testing.assert_allclose(dist, ref, rtol=1e-5, atol=1e-4)
+    assert parent[source] == -1
+    for v in range(n):
+        if v == source or not np.isfinite(ref[v]):
+            assert parent[v] == -1
+            continue
+        u = parent[v]  # the parent edge is on a shortest path ...
+        cands = [wt[u, j] for j in range(pad_d) if nb[u, j] == v]
+        assert np.isclose(dist[u] + min(cands), dist[v], rtol=1e-5, atol=1e-4)
+        seen, x = set(), v  # ... and parents lead back to the source without a cycle
+        while x != source:
+            assert x not in seen
+            seen.add(x)
+            x = parent[x]
+
+
+def test_shortest_paths_vmap_and_no_retrace():
+    rng = np.random.default_rng(0)
+    nbs, wts = zip(*[_random_graph(rng, 30, 5, 0.8, 0.1) for _ in range(4)], strict=True)
+    nbs, wts = jnp.asarray(np.stack(nbs)), jnp.asarray(np.stack(wts))
+    src = jnp.zeros(4, jnp.int32)
+    traces = []
+
+    @jax.jit
+    def f(nb, wt, s):
+        traces.append(1)
+        return jax.vmap(G.shortest_paths)(nb, wt, s)
+
+    dist, _ = f(nbs, wts, src)
+    f(nbs, wts + 1.0, src)
+    assert len(traces) == 1
+    for i in range(4):
+        np.testing.assert_allclose(dist[i], G.shortest_paths(nbs[i], wts[i], src[i])[0])
+
+
+def test_record_outcomes_counts_and_cut_rule():
+    lo, hi = np.array([-4.0, -4]), np.array([20.0, 20])
+    gs = G.init_graph(G.GraphConfig(max_nodes=64), lo, hi)
+    node = jnp.array([3, 3, 5, 7], jnp.int32)
+    reached = jnp.array([False, False, True, False])
+    failed = jnp.array([True, True, False, False])
+    gs = G.record_outcomes(gs, node, reached, failed, tau_n=3)
+    assert gs.attempts[3] == 2 and gs.successes[3] == 0
+    assert gs.attempts[5] == 1 and gs.successes[5] == 1
+    assert gs.attempts[7] == 0 and not bool(gs.cut.any())
+    gs = G.record_outcomes(gs, node[:2], reached[:2], failed[:2], tau_n=3)
+    assert gs.attempts[3] == 4 and bool(gs.cut[3]) and int(gs.cut.sum()) == 1
+    # A node that was reached once is never cut.
+    for _ in range(3):
+        gs = G.record_outcomes(gs, jnp.array([5]), jnp.array([False]), jnp.array([True]), 3)
+    assert not bool(gs.cut[5])
+
+
+def _cut(gs, *idx):
+    return gs.replace(cut=gs.cut.at[jnp.array(idx)].set(True),
+                      attempts=gs.attempts.at[jnp.array(idx)].set(4))
+
+
+def test_refinement_lattice_edges_and_counters(key):
+    lo, hi = np.array([-4.0, -4]), np.array([20.0, 20])
+    cfg = G.GraphConfig(max_nodes=128)
+    gs = G.init_graph(cfg, lo, hi)
+    refine = jax.jit(G.make_refine(cfg, lo, hi))
+    u = 14  # node (4, 4): interior
+    assert np.allclose(gs.pos[u], [4.0, 4.0])
+    gs = gs.replace(successes=gs.successes.at[15].set(2), attempts=gs.attempts.at[15].set(2))
+    out = refine(_cut(gs, u), key)
+    assert int(out.num_refinements) == 1 and int(out.num_nodes) == 36 + 16
+    new = np.asarray(out.pos)[36:52]
+    expected = {(4 + 2 * i, 4 + 2 * j) for i in range(-2, 3) for j in range(-2, 3)
+                if not (i % 2 == 0 and j % 2 == 0)}
+    assert {tuple(p) for p in new.tolist()} == expected
+    assert np.all(np.asarray(out.interval)[36:52] == 2.0)
+    assert float(out.interval[u]) == 2.0 and not bool(out.cut[u])
+    assert int(out.attempts[u]) == 0 and int(out.refine_count[u]) == 1
+    # Existing nodes keep their counters and interval (the released dense() reset them).
+    assert int(out.successes[15]) == 2 and float(out.interval[15]) == 4.0
+    pos = np.asarray(out.pos)
+    nb = np.asarray(out.neighbors)
+    lattice = {i for i in range(52)
+               if np.max(np.abs(pos[i] - pos[u])) <= 4 + 1e-6
+               and np.allclose((pos[i] - pos[u]) % 2, 0)}
+    assert len(lattice) == 25
+    for i in lattice:
+        fine = {j for j in nb[i][nb[i] >= 0] if j in lattice
+                and np.isclose(np.max(np.abs(pos[i] - pos[j])), 2.0)}
+        want = {j for j in lattice if j != i
+                and np.isclose(np.max(np.abs(pos[i] - pos[j])), 2.0)}
+        assert fine == want
+        assert len(set(nb[i][nb[i] >= 0].tolist())) == int((nb[i] >= 0).sum())  # no duplicates
+    # u keeps its 8 coarse edges and gains 8 fine ones.
+    assert int(out.degree[u]) == 16
+
+
+def test_refinement_skips_points_outside_the_box(key):
+    lo, hi = np.array([-4.0, -4]), np.array([20.0, 20])
+    cfg = G.GraphConfig(max_nodes=128)
+    gs = G.init_graph(cfg, lo, hi)
+    out = G.make_refine(cfg, lo, hi)(_cut(gs, 0), key)  # corner (-4, -4)
+    new = np.asarray(out.pos)[36:int(out.num_nodes)]
+    assert len(new) == 5  # 3x3 in-box quarter of the lattice minus the 4 existing nodes
+    assert new.min() >= -4
+
+
+def test_breadth_first_choice_order(key):
+    lo, hi = np.array([-4.0, -4]), np.array([20.0, 20])
+    cfg = G.GraphConfig(max_nodes=256)
+    gs = G.init_graph(cfg, lo, hi)
+    gs = _cut(gs, 14, 21)
+    gs = gs.replace(interval=gs.interval.at[21].set(2.0))
+    node, any_c = G.choose_refinement_node(gs, key)
+    assert bool(any_c) and int(node) == 14  # larger interval first
+    gs = _cut(gs.replace(interval=gs.interval.at[21].set(4.0),
+                         refine_count=gs.refine_count.at[14].set(1)), 14, 21)
+    assert int(G.choose_refinement_node(gs, key)[0]) == 21  # then least often refined
+    gs = gs.replace(refine_count=gs.refine_count.at[14].set(0))
+    picks = {int(G.choose_refinement_node(gs, k)[0]) for k in jax.random.split(key, 32)}
+    assert picks == {14, 21}  # ties at random
+    none = gs.replace(cut=jnp.zeros_like(gs.cut))
+    assert not bool(G.choose_refinement_node(none, key)[1])
+
+
+def test_capacity_exhaustion_is_refused_and_counted(key):
+    lo, hi = np.array([-4.0, -4]), np.array([20.0, 20])
+    cfg = G.GraphConfig(max_nodes=40)
+    gs = G.init_graph(cfg, lo, hi)
+    out = jax.jit(G.make_refine(cfg, lo, hi))(_cut(gs, 14), key)
+    assert int(out.num_nodes) == 36 and int(out.refine_refusals) == 1
+    assert int(out.num_refinements) == 0 and bool(out.cut[14])
+    np.testing.assert_array_equal(out.neighbors, gs.neighbors)
+    # Too few neighbour slots is refused the same way.
+    cfg_d = G.GraphConfig(max_nodes=128, max_degree=10)
+    gs_d = G.init_graph(cfg_d, lo, hi)
+    out_d = G.make_refine(cfg_d, lo, hi)(_cut(gs_d, 14), key)
+    assert int(out_d.refine_refusals) == 1 and int(out_d.num_nodes) == 36
+
+
+def test_refinement_is_deterministic_for_a_key(key):
+    lo, hi = np.array([-4.0, -4]), np.array([20.0, 20])
+    cfg = G.GraphConfig(max_nodes=256)
+    gs = _cut(G.init_graph(cfg, lo, hi), 7, 14, 21, 28)
+    refine = jax.jit(G.make_refine(cfg, lo, hi))
+    a, b = refine(gs, key), refine(gs, key)
+    for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True):
+        np.testing.assert_array_equal(x, y)
+
+
+def test_update_weights_uses_distance_fn_per_directed_edge():
+    lo, hi = np.array([-4.0, -4]), np.array([20.0, 20])
+    gs = G.init_graph(G.GraphConfig(max_nodes=64), lo, hi)
+    gs = G.update_weights(gs, lambda u, v: v[:, 0] - u[:, 0] + 10.0)  # asymmetric
+    nb = np.asarray(gs.neighbors)
+    w = np.asarray(gs.base_weight)
+    pos = np.asarray(gs.pos)
+    i, j = 14, 0
+    t = nb[i, j]
+    assert np.isclose(w[i, j], pos[t, 0] - pos[i, 0] + 10.0)
+    assert np.all(np.isinf(w[nb < 0]))
