@@ -48,6 +48,9 @@ class PlannerConfig:
     """Added to an edge into a node removed for this episode (H')."""
     cut_penalty: float = 1e7
     """Added to an edge into a node of V_u; a path at or above it 'needs V_u'."""
+    attach_candidates: int = 32
+    """phi(s) and g attach to at most this many nearest qualifying nodes, so a learned
+    distance is evaluated 2 x attach_candidates times per FindPath, not 2 x N."""
     flat_penalty: float | None = None
     """If set (released code: 1000), removed and cut nodes both cost this flat weight and no
     refinement is ever requested by FindPath."""
@@ -91,13 +94,13 @@ def node_penalty(cfg: PlannerConfig, gs: GraphState, removed: jax.Array) -> jax.
 
 def _attach(cfg, gs, start, goal, distance_fn):
     """Start->node and node->goal edge costs (N,), and the direct start->goal cost ()."""
-    k_start = jnp.broadcast_to(start, gs.pos.shape)
-    k_goal = jnp.broadcast_to(goal, gs.pos.shape)
+    n = gs.active.shape[0]
+    m = min(cfg.attach_candidates, n)
     if cfg.attach_rule == "interval":
         near_s = jnp.max(jnp.abs(gs.pos - start), -1) <= gs.interval + 1e-6
         near_g = jnp.max(jnp.abs(gs.pos - goal), -1) <= gs.interval + 1e-6
-        d_s = distance_fn(k_start, gs.pos)
-        d_g = distance_fn(gs.pos, k_goal)
+        d_s = _sparse_distance(distance_fn, start, gs.pos, near_s & gs.active, m, True)
+        d_g = _sparse_distance(distance_fn, goal, gs.pos, near_g & gs.active, m, False)
         direct_ok = jnp.max(jnp.abs(goal - start)) <= cfg.direct_radius
         d_direct = distance_fn(start[None], goal[None])[0]
     else:
@@ -115,6 +118,17 @@ def _attach(cfg, gs, start, goal, distance_fn):
     d_g = jnp.where(near_g & gs.active, jnp.maximum(d_g, 0.0), jnp.inf)
     d_direct = jnp.where(direct_ok, jnp.maximum(d_direct, 0.0), jnp.inf)
     return d_s, d_g, d_direct
+
+
+def _sparse_distance(distance_fn, x, pos, mask, m, from_x):
+    """distance_fn between x and the (at most m nearest) masked nodes; inf elsewhere. (N,)"""
+    n = pos.shape[0]
+    gap = jnp.where(mask, jnp.linalg.norm(pos - x, axis=-1), jnp.inf)
+    _, idx = jax.lax.top_k(-gap, m)
+    xs = jnp.broadcast_to(x, (m, x.shape[-1]))
+    d = distance_fn(xs, pos[idx]) if from_x else distance_fn(pos[idx], xs)
+    d = jnp.where(jnp.isfinite(gap[idx]), d, jnp.inf)
+    return jnp.full(n, jnp.inf, jnp.float32).at[idx].set(d.astype(jnp.float32))
 
 
 def make_find_path(

@@ -33,6 +33,8 @@ class GoalEnv(Env, abc.ABC):
     """The released evaluation rule: an episode succeeds if ||phi(s_T) - g|| <= this at the end."""
     goal_setting: str
     eval_goals: np.ndarray  # (G, K); the fixed goal(s); one is drawn per episode if G > 1
+    goal_is_obs_prefix: bool = True
+    """phi(s) = obs[:K] (ant, point). False for Reacher, where phi is forward kinematics."""
 
     def _check_goal_setting(self, goal_setting: str) -> None:
         if goal_setting not in GOAL_SETTINGS:

@@ -132,6 +132,7 @@ def end_effector(q: jax.Array) -> jax.Array:
 
 
 class Reacher3DWall(GoalEnv):
+    goal_is_obs_prefix = False
     def __init__(self, goal_setting: str = "fixed", max_episode_steps: int = 100,
                  frame_skip: int = 2):
         self._check_goal_setting(goal_setting)

@@ -1,0 +1,113 @@
+"""On-device episodic replay with hindsight relabelling (paper Algorithm 2, released LowReplay).
+
+All `num_envs` environments of a seed run synchronous T-step episodes. Each owns one episode
+slot while its episode is being written; a step writes one row per env (`add_step`, donated by
+the jitted caller, so no full-buffer copy). When the episodes end, `end_episodes` moves the ring
+pointer on: the buffer is FIFO over whole episodes once full (the released code overwrote random
+episodes; FIFO keeps the newest data and is deterministic). Only finished episodes are sampled.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from beag_jax.losses import Transition
+
+
+@dataclasses.dataclass(frozen=True)
+class BufferConfig:
+    capacity_episodes: int = 4166
+    """Episode slots (released: 2.5M transitions / T). Must be >= 2 x num_envs."""
+    her_future_p: float = 0.8
+    """Probability of relabelling the goal with a future achieved goal."""
+    her_max_offset: int = 150
+    """h_max: the relabelled goal lies 1 .. min(T - t, h_max) steps ahead."""
+
+    def validate(self, num_envs: int) -> None:
+        if self.capacity_episodes < 2 * num_envs:
+            raise ValueError(
+                f"buffer.capacity_episodes={self.capacity_episodes}; must be >= 2 x num_envs "
+                f"= {2 * num_envs}"
+            )
+        if not 0.0 <= self.her_future_p <= 1.0:
+            raise ValueError(f"buffer.her_future_p={self.her_future_p}; must be in [0, 1]")
+        if self.her_max_offset < 1:
+            raise ValueError(f"buffer.her_max_offset={self.her_max_offset}; must be >= 1")
+
+
+@struct.dataclass
+class BufferState:
+    obs: jax.Array  # (C, T + 1, obs) float32
+    achieved: jax.Array  # (C, T + 1, K) float32, phi(s_t)
+    goal: jax.Array  # (C, T, K) float32, the goal (waypoint) actually chased at step t
+    action: jax.Array  # (C, T, A) float32
+    slots: jax.Array  # (E,) int32, the slot each env is writing
+    ptr: jax.Array  # () int32, first slot of the episodes being written
+    num_finished: jax.Array  # () int32, finished episodes stored (<= C - E)
+
+
+def init_buffer(cfg: BufferConfig, num_envs: int, horizon: int, obs_size: int, goal_size: int,
+                action_size: int) -> BufferState:
+    cfg.validate(num_envs)
+    c, t = cfg.capacity_episodes, horizon
+    return BufferState(
+        obs=jnp.zeros((c, t + 1, obs_size), jnp.float32),
+        achieved=jnp.zeros((c, t + 1, goal_size), jnp.float32),
+        goal=jnp.zeros((c, t, goal_size), jnp.float32),
+        action=jnp.zeros((c, t, action_size), jnp.float32),
+        slots=jnp.arange(num_envs, dtype=jnp.int32),
+        ptr=jnp.zeros((), jnp.int32),
+        num_finished=jnp.zeros((), jnp.int32),
+    )
+
+
+def add_first(buf: BufferState, obs: jax.Array, achieved: jax.Array) -> BufferState:
+    """Row t = 0 of the episodes being written: (E, obs), (E, K)."""
+    return buf.replace(obs=buf.obs.at[buf.slots, 0].set(obs),
+                       achieved=buf.achieved.at[buf.slots, 0].set(achieved))
+
+
+def add_step(buf: BufferState, t: jax.Array, action, goal, next_obs, next_achieved):
+    """Step t of every env: a_t, the chased goal g_t, s_{t+1}, phi(s_{t+1}); each (E, .)."""
+    s = buf.slots
+    return buf.replace(
+        action=buf.action.at[s, t].set(action),
+        goal=buf.goal.at[s, t].set(goal),
+        obs=buf.obs.at[s, t + 1].set(next_obs),
+        achieved=buf.achieved.at[s, t + 1].set(next_achieved),
+    )
+
+
+def end_episodes(buf: BufferState) -> BufferState:
+    c = buf.obs.shape[0]
+    e = buf.slots.shape[0]
+    ptr = (buf.ptr + e) % c
+    return buf.replace(
+        ptr=ptr,
+        slots=(ptr + jnp.arange(e, dtype=jnp.int32)) % c,
+        num_finished=jnp.minimum(buf.num_finished + e, c - e),
+    )
+
+
+def sample(cfg: BufferConfig, buf: BufferState, key: jax.Array, batch_size: int,
+           reward_threshold: float) -> Transition:
+    """Algorithm 2: episode and t uniform; with prob. her_future_p the goal becomes
+    phi(s_{t+1+k}), k ~ floor(U * min(T - t, h_max)); reward -1[||phi(s_{t+1}) - g|| > delta_r].
+    Call only when `num_finished > 0`."""
+    c, t_len = buf.goal.shape[:2]
+    key_e, key_t, key_h, key_k = jax.random.split(key, 4)
+    back = jax.random.randint(key_e, (batch_size,), 0, jnp.maximum(buf.num_finished, 1))
+    ep = (buf.ptr - 1 - back) % c  # newest finished episodes sit just before ptr
+    t = jax.random.randint(key_t, (batch_size,), 0, t_len)
+    horizon = jnp.minimum(t_len - t, cfg.her_max_offset)
+    k = jnp.floor(jax.random.uniform(key_k, (batch_size,)) * horizon).astype(jnp.int32)
+    future = jnp.minimum(t + 1 + k, t_len)
+    relabel = jax.random.uniform(key_h, (batch_size,)) < cfg.her_future_p
+    goal = jnp.where(relabel[:, None], buf.achieved[ep, future], buf.goal[ep, t])
+    next_ach = buf.achieved[ep, t + 1]
+    reward = -(jnp.linalg.norm(next_ach - goal, axis=-1) > reward_threshold).astype(jnp.float32)
+    return Transition(buf.obs[ep, t], buf.action[ep, t], buf.obs[ep, t + 1], goal, reward)

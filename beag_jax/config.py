@@ -1,0 +1,221 @@
+"""Frozen configs and the named presets (`paper`, `released-code`), with per-env budgets.
+
+Every field is overridable (CLI: `--agent.lr-critic 3e-4`, library: `dataclasses.replace`).
+`TrainConfig.validate(env)` refuses bad values before anything is traced, naming the field and
+what is allowed.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+
+from beag_jax.agent import AgentConfig
+from beag_jax.buffer import BufferConfig
+from beag_jax.graph import GraphConfig
+from beag_jax.planner import PlannerConfig
+
+EDGE_WEIGHTS = ("critic", "euclidean", "constant")
+REFINE_TRIGGERS = ("path", "released")
+PRESETS = ("paper", "released-code")
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainConfig:
+    env: str = "antmaze-u"
+    """Registered environment name (envs.list_envs())."""
+    goal_setting: str = "fixed"
+    """'fixed' (paper Figure 4: the evaluation goal every episode) or 'random' (Figure 5)."""
+    num_envs: int = 8
+    """Parallel environments per seed; they share one graph and one replay buffer."""
+    total_env_steps: int = 1_020_000
+    """Env steps per seed, warm-up included (released U-maze: 1.02M)."""
+    warmup_episodes: int = 200
+    """Episodes of uniform random actions before learning and planning (released: 200)."""
+    episodes_per_epoch: int = 15
+    """Training episodes between evaluations (released n_cycles = 15)."""
+    eval_episodes: int = 10
+    """Deterministic evaluation episodes per epoch, planner in the loop."""
+    episode_length: int | None = None
+    """T; None = the environment's own."""
+    tau_t: int = 200
+    """A waypoint not reached within tau_t steps is a failure (paper: 200; released: 100)."""
+    tau_n: int = 3
+    """A node is cut once it failed more than tau_n times and was never reached."""
+    reach_radius: float | None = None
+    """A waypoint is reached within this distance; None = the env's delta_r (0.5 Ant)."""
+    edge_weights: str = "critic"
+    """'critic' (Eq. 4, the paper), 'euclidean' or 'constant' (released)."""
+    constant_weight: float = 2.0
+    weight_refresh_steps: int = 50
+    """Edge weights are recomputed and pending refinements applied every this many steps
+    (a divisor of T is used: gcd(T, this))."""
+    refine_trigger: str = "path"
+    """'path': refine when no path avoids V_u (the paper); 'released': the released expand()
+    (refine every failed node when no untried node borders a reached one)."""
+    updates_per_env_step: float = 1.0
+    """Gradient steps per env step (released: 1); per vector step: round(num_envs x this)."""
+    batch_size: int = 1024
+    graph: GraphConfig = GraphConfig()
+    planner: PlannerConfig = PlannerConfig(direct_radius=4.0)
+    agent: AgentConfig = AgentConfig()
+    buffer: BufferConfig = BufferConfig()
+    stop_on_nonfinite: bool = True
+    """Stop the run (data kept) when a learner loss is NaN/inf."""
+
+    # ---- derived sizes -------------------------------------------------------------------
+    def horizon(self, env) -> int:
+        return int(self.episode_length or env.max_episode_steps)
+
+    def chunk_length(self, env) -> int:
+        return math.gcd(self.horizon(env), self.weight_refresh_steps)
+
+    @property
+    def rounds_per_epoch(self) -> int:
+        return max(1, self.episodes_per_epoch // self.num_envs)
+
+    @property
+    def warmup_rounds(self) -> int:
+        return -(-self.warmup_episodes // self.num_envs)
+
+    @property
+    def updates_per_vector_step(self) -> int:
+        return max(0, round(self.num_envs * self.updates_per_env_step))
+
+    def steps_per_epoch(self, env) -> int:
+        return self.rounds_per_epoch * self.num_envs * self.horizon(env)
+
+    def warmup_steps(self, env) -> int:
+        return self.warmup_rounds * self.num_envs * self.horizon(env)
+
+    def num_epochs(self, env) -> int:
+        return max(1, -(-(self.total_env_steps - self.warmup_steps(env))
+                        // self.steps_per_epoch(env)))
+
+    def validate(self, env) -> None:
+        import envs as envs_registry
+
+        if self.env not in envs_registry.list_envs():
+            raise ValueError(
+                f"env={self.env!r}; allowed: {', '.join(envs_registry.list_envs())}"
+            )
+        if self.goal_setting not in ("fixed", "random"):
+            raise ValueError(f"goal_setting={self.goal_setting!r}; allowed: fixed, random")
+        for name in ("num_envs", "total_env_steps", "episodes_per_epoch", "eval_episodes",
+                     "tau_t", "batch_size", "weight_refresh_steps"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name}={getattr(self, name)}; must be >= 1")
+        if self.warmup_episodes < 1:
+            raise ValueError(f"warmup_episodes={self.warmup_episodes}; must be >= 1 (the "
+                             "learner samples finished episodes)")
+        if self.tau_n < 0:
+            raise ValueError(f"tau_n={self.tau_n}; must be >= 0")
+        t = self.horizon(env)
+        if self.episode_length is not None and self.episode_length < 2:
+            raise ValueError(f"episode_length={self.episode_length}; must be >= 2")
+        if self.tau_t >= t:
+            raise ValueError(f"tau_t={self.tau_t} must be < the episode length T={t}")
+        if self.edge_weights not in EDGE_WEIGHTS:
+            raise ValueError(f"edge_weights={self.edge_weights!r}; allowed: {EDGE_WEIGHTS}")
+        if self.refine_trigger not in REFINE_TRIGGERS:
+            raise ValueError(
+                f"refine_trigger={self.refine_trigger!r}; allowed: {REFINE_TRIGGERS}"
+            )
+        if self.updates_per_env_step < 0:
+            raise ValueError(f"updates_per_env_step={self.updates_per_env_step}; must be >= 0")
+        if self.reach_radius is not None and not self.reach_radius > 0:
+            raise ValueError(f"reach_radius={self.reach_radius}; must be > 0")
+        if self.graph.tolerance <= 0:
+            raise ValueError(f"graph.tolerance={self.graph.tolerance}; must be > 0")
+        self.graph.validate(np.asarray(env.goal_low, float), np.asarray(env.goal_high, float))
+        self.planner.validate()
+        self.agent.validate()
+        self.buffer.validate(self.num_envs)
+
+
+# Released per-env budgets (beag_official_code.md Section 6.2): warm-up episodes, epochs.
+ENV_BUDGETS = {
+    "antmaze-u": (200, 100),
+    "antmaze-u-easy": (200, 100),
+    "antmaze-u-moderate": (200, 100),
+    "antmaze-bottleneck": (200, 200),
+    "antmaze-s": (500, 200),
+    "antmaze-pi": (500, 200),
+    "antmaze-complex": (700, 100),
+    "antmaze-complex-single": (700, 100),
+    "reacher3d-wall": (200, 500),
+    "point-maze-u": (20, 30),
+}
+
+
+def _budget(env_name: str, env, episodes_per_epoch: int = 15) -> dict:
+    warm, epochs = ENV_BUDGETS[env_name]
+    t = env.max_episode_steps
+    return {"warmup_episodes": warm, "total_env_steps": (warm + epochs * episodes_per_epoch) * t}
+
+
+def paper_preset(env_name: str, env) -> TrainConfig:
+    """The paper: delta0 = 4 (0.4 for the 3-D reacher), tau_t = 200, tau_n = 3, critic edge
+    weights (Eq. 4), 8/26-neighbour grid, infinite weight for cut nodes, refinement when a path
+    needs V_u, fixed start and goal."""
+    k = env.goal_size
+    delta0 = 4.0 if k == 2 else 0.4
+    t = env.max_episode_steps
+    tau_t = min(200, t - 1) if env_name != "point-maze-u" else 30
+    max_nodes = {2: 1024, 3: 2048}[k]
+    return TrainConfig(
+        env=env_name,
+        tau_t=tau_t,
+        graph=GraphConfig(max_nodes=max_nodes, delta0=delta0, max_degree=32 if k == 2 else 64),
+        planner=PlannerConfig(direct_radius=delta0),
+        agent=AgentConfig(networks=dataclasses.replace(
+            AgentConfig().networks, relative_goal=not env_name.startswith("reacher"))),
+        buffer=BufferConfig(
+            capacity_episodes=max(2_500_000 // t, 64),
+            her_max_offset=100 if env_name.startswith("reacher") else 150,
+        ),
+        **_budget(env_name, env),
+    )
+
+
+def released_preset(env_name: str, env) -> TrainConfig:
+    """The released scripts: Euclidean/constant weights, odd-coordinate delta0 = 2 grids with
+    4-neighbour edges (800 random nodes for U), weight 1000 for removed nodes, tau_t = 100,
+    radius-2 attach, expand() refinement, random training goals where the scripts use them."""
+    base = paper_preset(env_name, env)
+    k = env.goal_size
+    lo = np.asarray(env.goal_low)
+    if k == 3:
+        graph = GraphConfig(max_nodes=2048, delta0=0.4, grid_origin=(-1.0, -1.0, -1.0),
+                            connectivity="axis", max_degree=64)
+        weights, radius = "constant", 2.0
+    elif env_name.startswith("antmaze-u") or env_name == "point-maze-u":
+        graph = GraphConfig(max_nodes=2048, layout="random", num_random_nodes=800,
+                            random_edge_radius=2.02, max_degree=64)
+        weights, radius = "constant", 2.0
+    else:
+        graph = GraphConfig(max_nodes=4096, delta0=2.0, grid_origin=tuple(lo - 1.0),
+                            connectivity="axis", max_degree=32)
+        weights, radius = "euclidean", 2.0
+    goal_setting = "fixed" if env_name.startswith(("reacher", "antmaze-complex")) else "random"
+    return dataclasses.replace(
+        base,
+        goal_setting=goal_setting,
+        tau_t=min(100, env.max_episode_steps - 1),
+        edge_weights=weights,
+        constant_weight=2.0,
+        refine_trigger="released",
+        graph=graph,
+        planner=PlannerConfig(attach_rule="radius", attach_radius=radius, attach_weight=1.0,
+                              flat_penalty=1000.0),
+    )
+
+
+def get_preset(name: str, env_name: str, env) -> TrainConfig:
+    if name == "paper":
+        return paper_preset(env_name, env)
+    if name == "released-code":
+        return released_preset(env_name, env)
+    raise ValueError(f"preset={name!r}; allowed: {PRESETS}")

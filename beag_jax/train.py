@@ -1,0 +1,438 @@
+"""BEAG's training loop (paper Algorithm 1) as one jittable program per seed.
+
+`make_train(cfg, env)` returns a `Trainer` of pure functions:
+
+- `init(key) -> TrainState`: agent, replay, grid graph (Algorithm 4) and `warmup_episodes` of
+  uniform random actions (no learning, as released);
+- `epoch(state) -> (state, metrics)`: `episodes_per_epoch` training episodes followed by the
+  deterministic evaluation; the host steps through epochs to log, plot and checkpoint;
+- `train(key) -> (state, metrics)`: the whole run, `init` then a `lax.scan` over epochs.
+
+Callers `jax.jit(jax.vmap(...))` over seed keys; nothing leaves the device inside an epoch.
+
+Inside an episode the `num_envs` environments of a seed share one graph. Each vector step:
+1. envs flagged for replanning (episode start, timeout, reached g, path slots used up) get a
+   new FindPath (Algorithm 5) on the shared graph and their own per-episode removals H';
+2. each env chases its current waypoint (or g past the path) with the exploring actor;
+3. reached (within `reach_radius`) and timed-out (> tau_t steps) waypoints are summed into the
+   graph's counters; cuts follow (Algorithms 1, 3); a timed-out node joins that env's H';
+4. `updates_per_vector_step` gradient steps on HER batches.
+Every `chunk_length` steps (a divisor of T), refinements requested by FindPath are applied
+(Algorithm 6) and all edge weights are recomputed from the critic (Eq. 4). Under `vmap` a
+`lax.cond` would run both branches every step, so these periodic costs sit in the scan structure.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+
+from beag_jax import buffer as B
+from beag_jax import graph as G
+from beag_jax import planner as P
+from beag_jax.agent import AgentState, make_agent
+from beag_jax.config import TrainConfig
+
+
+@struct.dataclass
+class Tracker:
+    """Per-env waypoint tracking (Algorithm 1's P, p, t_tr and H')."""
+
+    path: P.Path  # leaves (E, ...)
+    index: jax.Array  # (E,) int32, waypoint index p
+    timer: jax.Array  # (E,) int32, chase time t_tr
+    removed: jax.Array  # (E, N) bool, nodes removed for this episode (H')
+    replan: jax.Array  # (E,) bool, replan before acting
+
+
+@struct.dataclass
+class TrainState:
+    agent: AgentState
+    buffer: B.BufferState
+    graph: G.GraphState
+    node_obs: jax.Array  # (N, obs) float32, a state with phi(s) ~ node (Eq. 4's Ṽ(u|v))
+    key: jax.Array
+    env_steps: jax.Array  # () int32, env steps of this seed, warm-up included
+    epoch: jax.Array  # () int32
+    refine_pending: jax.Array  # () bool, FindPath found no path avoiding V_u
+    visits: jax.Array  # (N,) int32, waypoint attempts aimed at each node (Figure 1 map)
+
+
+class Trainer(NamedTuple):
+    init: Callable[[jax.Array], TrainState]
+    epoch: Callable[[TrainState], tuple[TrainState, dict]]
+    train: Callable[[jax.Array], tuple[TrainState, dict]]
+    num_epochs: int
+    steps_per_epoch: int
+    warmup_steps: int
+
+
+def _carry_obs_to(env, obs: jax.Array, u: jax.Array) -> jax.Array:
+    """A state whose phi is u: when phi(s) is the leading coordinates of obs (ant, point),
+    write u there; otherwise (Reacher, phi = forward kinematics) keep obs as it is."""
+    if env.goal_is_obs_prefix:
+        return obs.at[..., : u.shape[-1]].set(u)
+    return obs
+
+
+def make_train(cfg: TrainConfig, env) -> Trainer:
+    cfg.validate(env)
+    agent = make_agent(cfg.agent, env)
+    t_len = cfg.horizon(env)
+    chunk = cfg.chunk_length(env)
+    n_chunks = t_len // chunk
+    e = cfg.num_envs
+    n = cfg.graph.max_nodes
+    k = env.goal_size
+    lo, hi = np.asarray(env.goal_low, float), np.asarray(env.goal_high, float)
+    reach = float(cfg.reach_radius or env.reward_threshold)
+    a_max = float(env.action_max)
+    refine = G.make_refine(cfg.graph, lo, hi)
+    n_updates = cfg.updates_per_vector_step
+    num_epochs = cfg.num_epochs(env)
+    goal_setting_random = cfg.goal_setting == "random"
+    eval_thr = float(env.eval_success_threshold)
+
+    def reset_envs(key, num, random_goals):
+        keys = jax.random.split(key, num)
+        if random_goals:
+            goals = jax.vmap(env.sample_goal)(jax.random.split(keys[0], num))
+        else:
+            goals = jax.vmap(env.fixed_goal)(jax.random.split(keys[0], num))
+        return jax.vmap(env.reset_with_goal)(keys, goals)
+
+    # ---- distances (Eq. 4) -----------------------------------------------------------------
+    def distance_fn_for(ts_agent: AgentState, graph: G.GraphState, node_obs: jax.Array):
+        if cfg.edge_weights == "euclidean":
+            return G.euclidean_distance
+        if cfg.edge_weights == "constant":
+            return G.constant_distance(cfg.constant_weight)
+
+        def critic_distance(u, v):
+            # State for u: the stored state of the nearest node, carried to u.
+            dist = jnp.max(jnp.abs(u[:, None, :] - graph.pos[None]), -1)
+            dist = jnp.where(graph.active[None], dist, jnp.inf)
+            obs = node_obs[jnp.argmin(dist, axis=1)]
+            return agent.distance(ts_agent, _carry_obs_to(env, obs, u), v)
+
+        return critic_distance
+
+    def refresh_weights(ts: TrainState) -> TrainState:
+        dist_fn = distance_fn_for(ts.agent, ts.graph, ts.node_obs)
+        return ts.replace(graph=G.update_weights(ts.graph, dist_fn))
+
+    def apply_refinements(ts: TrainState) -> TrainState:
+        key, key_r = jax.random.split(ts.key)
+        graph = ts.graph
+        if cfg.refine_trigger == "path":
+            # Algorithm 6, once per pending request (one per chunk).
+            refined = refine(graph, key_r)
+            graph = jax.tree.map(lambda a, b: jnp.where(ts.refine_pending, a, b), refined, graph)
+        else:
+            graph = _released_expand(graph, key_r)
+        return ts.replace(graph=graph, key=key, refine_pending=jnp.zeros((), bool))
+
+    def _released_expand(graph: G.GraphState, key) -> G.GraphState:
+        """Released expand(): if no edge joins an untried node and a reached node, refine every
+        failed node (n^a > 0, n^s = 0) and clear V_u (up to `max_expand` per call)."""
+        untried = graph.active & (graph.attempts == 0)
+        reached = graph.active & (graph.attempts > 0) & (graph.successes > 0)
+        failed = graph.active & (graph.attempts > 0) & (graph.successes == 0)
+        nb = jnp.maximum(graph.neighbors, 0)
+        valid = graph.neighbors >= 0
+        frontier = jnp.any(valid & ((untried[:, None] & reached[nb])
+                                    | (reached[:, None] & untried[nb])))
+        fire = ~frontier & jnp.any(failed)
+        work = graph.replace(cut=failed)
+        max_expand = 32
+
+        def body(i, carry):
+            g, key = carry
+            key, key_i = jax.random.split(key)
+            return refine(g, key_i), key
+
+        expanded, _ = jax.lax.fori_loop(0, max_expand, body, (work, key))
+        expanded = expanded.replace(cut=jnp.zeros_like(expanded.cut))
+        return jax.tree.map(lambda a, b: jnp.where(fire, a, b), expanded, graph)
+
+    # ---- one vector step of BEAG (Algorithm 1) ------------------------------------------------
+    def make_find_path(ts: TrainState):
+        dist_fn = distance_fn_for(ts.agent, ts.graph, ts.node_obs)
+        return P.make_find_path(cfg.planner, dist_fn)
+
+    def plan_where_needed(ts: TrainState, tracker: Tracker, env_state, graph_for_plan):
+        find_path = make_find_path(ts)
+        new = jax.vmap(find_path, in_axes=(None, 0, 0, 0))(
+            graph_for_plan, env_state.info["achieved_goal"], env_state.info["goal"],
+            tracker.removed,
+        )
+        rp = tracker.replan
+        path = jax.tree.map(
+            lambda a, b: jnp.where(rp.reshape(rp.shape + (1,) * (a.ndim - 1)), a, b),
+            new, tracker.path,
+        )
+        tracker = tracker.replace(
+            path=path,
+            index=jnp.where(rp, 0, tracker.index),
+            timer=jnp.where(rp, 0, tracker.timer),
+            replan=jnp.zeros_like(rp),
+        )
+        needs_cut = jnp.any(rp & (new.status == P.STATUS_NEEDS_CUT))
+        return tracker, needs_cut
+
+    def current_target(tracker: Tracker):
+        p_len = tracker.path.nodes.shape[-1]
+        idx = jnp.minimum(tracker.index, p_len - 1)
+        on_node = tracker.index < tracker.path.length
+        target = jnp.take_along_axis(tracker.path.waypoints, idx[:, None, None], 1)[:, 0]
+        node = jnp.where(on_node, jnp.take_along_axis(tracker.path.nodes, idx[:, None], 1)[:, 0],
+                         -1)
+        return target, node, on_node
+
+    def advance_tracker(tracker: Tracker, achieved, target, node, on_node):
+        """Reached / timed out (Algorithm 1). Returns tracker and per-env event flags."""
+        hit = jnp.linalg.norm(achieved - target, axis=-1) <= reach
+        timer = tracker.timer + 1
+        reached = hit & on_node
+        timeout = ~hit & on_node & (timer > cfg.tau_t)
+        reached_goal = hit & ~on_node
+        index = tracker.index + reached.astype(jnp.int32)
+        p_len = tracker.path.nodes.shape[-1]
+        out_of_slots = (index >= tracker.path.length) & (tracker.path.length == p_len)
+        rows = jnp.arange(e)
+        removed = tracker.removed.at[rows, jnp.where(timeout, node, n)].set(True, mode="drop")
+        tracker = tracker.replace(
+            index=index,
+            timer=jnp.where(reached | timeout, 0, timer),
+            removed=removed,
+            replan=timeout | reached_goal | out_of_slots,
+        )
+        return tracker, reached, timeout
+
+    def learn(ts: TrainState, key):
+        def one(carry, key_u):
+            agent_state = carry
+            key_s, key_l = jax.random.split(key_u)
+            batch = B.sample(cfg.buffer, ts.buffer, key_s, cfg.batch_size, env.reward_threshold)
+            agent_state, metrics = agent.update(agent_state, batch, key_l)
+            return agent_state, metrics
+
+        if n_updates == 0:
+            return ts, {}
+        agent_state, metrics = jax.lax.scan(one, ts.agent, jax.random.split(key, n_updates))
+        return ts.replace(agent=agent_state), jax.tree.map(jnp.mean, metrics)
+
+    def train_step(carry, t):
+        ts, env_state, tracker = carry
+        key, key_act, key_learn = jax.random.split(ts.key, 3)
+        ts = ts.replace(key=key)
+        tracker, needs_cut = plan_where_needed(ts, tracker, env_state, ts.graph)
+        target, node, on_node = current_target(tracker)
+        action = agent.act(ts.agent.actor, env_state.obs, target, key_act, True)
+        next_state = jax.vmap(env.step)(env_state, action)
+        achieved = next_state.info["achieved_goal"]
+        buf = B.add_step(ts.buffer, t, action, target, next_state.obs, achieved)
+        attempted = tracker.timer == 0
+        tracker, reached, timeout = advance_tracker(tracker, achieved, target, node, on_node)
+        graph = G.record_outcomes(ts.graph, node, reached, timeout, cfg.tau_n)
+        # Remember a real state for each reached node (lowest env index wins, deterministic).
+        who = jnp.full(n + 1, e, jnp.int32).at[jnp.where(reached, node, n)].min(jnp.arange(e))
+        writer = reached & (who[jnp.maximum(node, 0)] == jnp.arange(e))
+        node_obs = ts.node_obs.at[jnp.where(writer, node, n)].set(next_state.obs, mode="drop")
+        visits = ts.visits.at[jnp.where(attempted & on_node, node, n)].add(1, mode="drop")
+        ts = ts.replace(
+            buffer=buf, graph=graph, node_obs=node_obs, visits=visits,
+            env_steps=ts.env_steps + e, refine_pending=ts.refine_pending | needs_cut,
+        )
+        ts, metrics = learn(ts, key_learn)
+        dist = jnp.linalg.norm(achieved - next_state.info["goal"], axis=-1)
+        step_metrics = {"train/final_dist": dist, "train/reached": reached.sum(),
+                        "train/timeouts": timeout.sum()}
+        return (ts, next_state, tracker), (metrics, step_metrics)
+
+    def fresh_tracker(num):
+        p = cfg.planner.max_path_len
+        empty = P.Path(
+            nodes=jnp.full((num, p), -1, jnp.int32), waypoints=jnp.zeros((num, p, k)),
+            length=jnp.zeros(num, jnp.int32), cost=jnp.zeros(num), status=jnp.zeros(num, jnp.int32),
+        )
+        return Tracker(path=empty, index=jnp.zeros(num, jnp.int32), timer=jnp.zeros(num, jnp.int32),
+                       removed=jnp.zeros((num, n), bool), replan=jnp.ones(num, bool))
+
+    def train_episode(ts: TrainState, _):
+        key, key_reset = jax.random.split(ts.key)
+        env_state = reset_envs(key_reset, e, goal_setting_random)
+        buf = B.add_first(ts.buffer, env_state.obs, env_state.info["achieved_goal"])
+        ts = ts.replace(key=key, buffer=buf)
+        tracker = fresh_tracker(e)
+
+        def run_chunk(carry, c):
+            ts, env_state, tracker = carry
+            ts = refresh_weights(apply_refinements(ts))
+            carry, (m, sm) = jax.lax.scan(
+                train_step, (ts, env_state, tracker), c * chunk + jnp.arange(chunk)
+            )
+            return carry, (m, sm)
+
+        (ts, env_state, tracker), (m, sm) = jax.lax.scan(
+            run_chunk, (ts, env_state, tracker), jnp.arange(n_chunks)
+        )
+        ts = ts.replace(buffer=B.end_episodes(ts.buffer))
+        final = sm["train/final_dist"][-1, -1]
+        metrics = jax.tree.map(jnp.mean, m)
+        metrics.update({
+            "train/success": jnp.mean(final <= eval_thr),
+            "train/final_dist": jnp.mean(final),
+            "train/waypoints_reached": jnp.sum(sm["train/reached"]),
+            "train/waypoint_timeouts": jnp.sum(sm["train/timeouts"]),
+        })
+        return ts, metrics
+
+    # ---- evaluation: deterministic, planner in the loop, training state untouched ----------
+    def evaluate(ts: TrainState):
+        num = cfg.eval_episodes
+        key = jax.random.fold_in(ts.key, 7)
+        env_state = reset_envs(key, num, False)
+        tracker = fresh_tracker(num)
+        find_path = make_find_path(ts)
+        graph = ts.graph
+
+        def step(carry, _):
+            env_state, tracker = carry
+            new = jax.vmap(find_path, in_axes=(None, 0, 0, 0))(
+                graph, env_state.info["achieved_goal"], env_state.info["goal"], tracker.removed)
+            rp = tracker.replan
+            path = jax.tree.map(
+                lambda a, b: jnp.where(rp.reshape(rp.shape + (1,) * (a.ndim - 1)), a, b),
+                new, tracker.path)
+            tracker = tracker.replace(path=path, index=jnp.where(rp, 0, tracker.index),
+                                      timer=jnp.where(rp, 0, tracker.timer),
+                                      replan=jnp.zeros_like(rp))
+            target, node, on_node = current_target(tracker)
+            action = agent.act(ts.agent.actor, env_state.obs, target, None, False)
+            env_state = jax.vmap(env.step)(env_state, action)
+            tracker, _, _ = _advance_eval(tracker, env_state.info["achieved_goal"], target, node,
+                                          on_node, num)
+            return (env_state, tracker), None
+
+        (env_state, _), _ = jax.lax.scan(step, (env_state, tracker), None, length=t_len)
+        dist = jnp.linalg.norm(env_state.info["achieved_goal"] - env_state.info["goal"], axis=-1)
+        return {
+            "eval/success": jnp.mean(dist <= eval_thr),
+            "eval/success_strict": jnp.mean(dist <= env.reward_threshold),
+            "eval/final_dist": jnp.mean(dist),
+        }
+
+    def _advance_eval(tracker, achieved, target, node, on_node, num):
+        hit = jnp.linalg.norm(achieved - target, axis=-1) <= reach
+        timer = tracker.timer + 1
+        reached = hit & on_node
+        timeout = ~hit & on_node & (timer > cfg.tau_t)
+        index = tracker.index + reached.astype(jnp.int32)
+        p_len = tracker.path.nodes.shape[-1]
+        out_of_slots = (index >= tracker.path.length) & (tracker.path.length == p_len)
+        removed = tracker.removed.at[jnp.arange(num), jnp.where(timeout, node, n)].set(
+            True, mode="drop")
+        return tracker.replace(index=index, timer=jnp.where(reached | timeout, 0, timer),
+                               removed=removed, replan=timeout | out_of_slots), reached, timeout
+
+    # ---- warm-up and init ---------------------------------------------------------------------
+    def warmup_episode(ts: TrainState, _):
+        key, key_reset, key_goal, key_steps = jax.random.split(ts.key, 4)
+        env_state = reset_envs(key_reset, e, goal_setting_random)
+        # Released warm-up stores a random subgoal in the goal box as the chased goal.
+        sub = jax.random.uniform(key_goal, (e, k), minval=jnp.asarray(lo, jnp.float32),
+                                 maxval=jnp.asarray(hi, jnp.float32))
+        buf = B.add_first(ts.buffer, env_state.obs, env_state.info["achieved_goal"])
+
+        def step(carry, inp):
+            env_state, buf = carry
+            t, key_t = inp
+            a = jax.random.uniform(key_t, (e, env.action_size), minval=-a_max, maxval=a_max)
+            env_state = jax.vmap(env.step)(env_state, a)
+            buf = B.add_step(buf, t, a, sub, env_state.obs, env_state.info["achieved_goal"])
+            return (env_state, buf), None
+
+        (env_state, buf), _ = jax.lax.scan(
+            step, (env_state, buf), (jnp.arange(t_len), jax.random.split(key_steps, t_len)))
+        return ts.replace(key=key, buffer=B.end_episodes(buf), env_steps=ts.env_steps + e * t_len
+                          ), None
+
+    def init(key: jax.Array) -> TrainState:
+        key, key_agent, key_graph, key_ref = jax.random.split(key, 4)
+        agent_state = agent.init(key_agent)
+        buf = B.init_buffer(cfg.buffer, e, t_len, env.observation_size, k, env.action_size)
+        graph = G.init_graph(cfg.graph, lo, hi, jax.random.key(0)) if cfg.graph.layout == "grid" \
+            else _random_graph(key_graph)
+        ref = env.reset(key_ref).obs
+        node_obs = _carry_obs_to(env, jnp.broadcast_to(ref, (n, ref.shape[-1])), graph.pos)
+        ts = TrainState(
+            agent=agent_state, buffer=buf, graph=graph, node_obs=node_obs, key=key,
+            env_steps=jnp.zeros((), jnp.int32), epoch=jnp.zeros((), jnp.int32),
+            refine_pending=jnp.zeros((), bool), visits=jnp.zeros(n, jnp.int32),
+        )
+        ts, _ = jax.lax.scan(warmup_episode, ts, None, length=cfg.warmup_rounds)
+        return ts
+
+    def _random_graph(key):
+        # The random layout's node set is drawn per seed, on device.
+        pts = jax.random.uniform(key, (cfg.graph.num_random_nodes, k),
+                                 minval=jnp.asarray(lo, jnp.float32),
+                                 maxval=jnp.asarray(hi, jnp.float32))
+        return _random_graph_from(pts)
+
+    def _random_graph_from(pts):
+        m = pts.shape[0]
+        d = cfg.graph.max_degree
+        dist = jnp.linalg.norm(pts[:, None] - pts[None], axis=-1)
+        adj = (dist <= cfg.graph.random_edge_radius) & ~jnp.eye(m, dtype=bool)
+        # Keep the d nearest admissible neighbours (packed at the front).
+        score = jnp.where(adj, dist, jnp.inf)
+        order = jnp.argsort(score, axis=1)[:, :d]
+        ok = jnp.take_along_axis(score, order, 1) < jnp.inf
+        neighbors = jnp.full((n, d), -1, jnp.int32).at[:m].set(jnp.where(ok, order, -1))
+        pos = jnp.zeros((n, k), jnp.float32).at[:m].set(pts)
+        active = jnp.arange(n) < m
+        gs = G.GraphState(
+            pos=pos, active=active,
+            interval=jnp.where(active, cfg.graph.random_edge_radius, 0.0).astype(jnp.float32),
+            attempts=jnp.zeros(n, jnp.int32), successes=jnp.zeros(n, jnp.int32),
+            cut=jnp.zeros(n, bool), refine_count=jnp.zeros(n, jnp.int32), neighbors=neighbors,
+            base_weight=jnp.full((n, d), jnp.inf, jnp.float32),
+            num_nodes=jnp.asarray(m, jnp.int32), num_refinements=jnp.zeros((), jnp.int32),
+            refine_refusals=jnp.zeros((), jnp.int32), refine_requests=jnp.zeros((), jnp.int32),
+        )
+        return G.update_weights(gs, G.euclidean_distance)
+
+    def epoch(ts: TrainState):
+        ts, m = jax.lax.scan(train_episode, ts, None, length=cfg.rounds_per_epoch)
+        metrics = jax.tree.map(jnp.mean, m)
+        metrics.update(evaluate(ts))
+        g = ts.graph
+        metrics.update({
+            "graph/nodes": g.num_nodes,
+            "graph/cut": jnp.sum(g.cut & g.active),
+            "graph/reached_nodes": jnp.sum(g.active & (g.successes > 0)),
+            "graph/refinements": g.num_refinements,
+            "graph/refine_refusals": g.refine_refusals,
+            "graph/refine_requests": g.refine_requests,
+            "graph/min_interval": jnp.min(jnp.where(g.active, g.interval, jnp.inf)),
+        })
+        ts = ts.replace(epoch=ts.epoch + 1)
+        metrics["train/env_steps"] = ts.env_steps
+        metrics["train/epoch"] = ts.epoch
+        return ts, metrics
+
+    def train(key):
+        ts = init(key)
+        return jax.lax.scan(lambda s, _: epoch(s), ts, None, length=num_epochs)
+
+    return Trainer(init, epoch, train, num_epochs, cfg.steps_per_epoch(env), cfg.warmup_steps(env))
+
+
+__all__ = ["TrainState", "Trainer", "Tracker", "make_train"]

@@ -1,0 +1,138 @@
+"""FindPath (Algorithm 5) and the oracle-driven BEAG planner on the U and Bottleneck layouts."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from beag_jax import graph as G
+from beag_jax import oracle as O
+from beag_jax import planner as P
+from envs.layouts import LAYOUTS
+
+LO, HI = np.array([-4.0, -4.0]), np.array([20.0, 20.0])
+
+
+@pytest.fixture(scope="module")
+def grid():
+    cfg = G.GraphConfig(max_nodes=128)
+    return cfg, G.init_graph(cfg, LO, HI)
+
+
+def _find(cfg=None):
+    cfg = cfg or P.PlannerConfig(direct_radius=4.0)
+    return jax.jit(P.make_find_path(cfg, G.euclidean_distance))
+
+
+def test_path_is_padded_and_starts_next_to_phi_s(grid):
+    _, gs = grid
+    path = _find()(gs, jnp.array([0.0, 0.0]), jnp.array([16.0, 16.0]), jnp.zeros(128, bool))
+    n = int(path.length)
+    assert int(path.status) == P.STATUS_CLEAN and 0 < n < 64
+    wp = np.asarray(path.waypoints)
+    assert np.max(np.abs(wp[0])) <= 4.0  # first waypoint is a neighbour of phi(s)
+    assert np.all(wp[n:] == [16.0, 16.0]) and np.all(np.asarray(path.nodes)[n:] == -1)
+    pts = np.concatenate([[[0.0, 0.0]], wp[:n], [[16.0, 16.0]]])
+    assert np.isclose(float(path.cost), O.path_length(pts), rtol=1e-5)
+    assert np.isclose(float(path.cost), 16 * np.sqrt(2), rtol=1e-5)  # the diagonal
+
+
+def test_direct_edge_when_goal_is_close(grid):
+    _, gs = grid
+    path = _find()(gs, jnp.array([1.0, 1.0]), jnp.array([2.0, 3.0]), jnp.zeros(128, bool))
+    assert int(path.length) == 0 and np.isclose(float(path.cost), np.sqrt(5.0))
+
+
+def test_tiers_removed_then_cut(grid):
+    _, gs = grid
+    start, goal = jnp.array([0.0, 0.0]), jnp.array([16.0, 16.0])
+    # Wall off the goal by removing every node in the column x = 12 for this episode ...
+    col = np.nonzero(np.isclose(np.asarray(gs.pos)[:, 0], 12.0) & np.asarray(gs.active))[0]
+    removed = jnp.zeros(128, bool).at[col].set(True)
+    path = _find()(gs, start, goal, removed)
+    assert int(path.status) == P.STATUS_RETRIES_REMOVED
+    # ... or cutting it for good: no path avoids V_u.
+    cut = gs.replace(cut=gs.cut.at[col].set(True))
+    path = _find()(cut, start, goal, jnp.zeros(128, bool))
+    assert int(path.status) == P.STATUS_NEEDS_CUT
+    nodes = np.asarray(path.nodes)[: int(path.length)]
+    assert np.sum(np.isin(nodes, col)) == 1  # fallback crosses the fewest cut nodes
+    # Cut nodes elsewhere do not matter.
+    other = gs.replace(cut=gs.cut.at[0].set(True))
+    assert int(_find()(other, start, goal, jnp.zeros(128, bool)).status) == P.STATUS_CLEAN
+
+
+def test_released_preset_radius_attach_and_flat_penalty(grid):
+    _, gs = grid
+    cfg = P.PlannerConfig(attach_rule="radius", attach_radius=2.0, flat_penalty=1000.0)
+    gs_c = gs.replace(base_weight=jnp.where(gs.neighbors >= 0, 2.0, jnp.inf))
+    path = _find(cfg)(gs_c, jnp.array([0.5, 0.0]), jnp.array([16.0, 16.0]),
+                      jnp.zeros(128, bool))
+    # start attaches to (0, 0) at weight 1; 4 diagonal hops of 2; goal node (16, 16) -> g: 1.
+    assert np.isclose(float(path.cost), 1 + 4 * 2 + 1)
+    cut = gs_c.replace(cut=gs_c.cut.at[jnp.arange(36)].set(True))
+    path = _find(cfg)(cut, jnp.array([0.5, 0.0]), jnp.array([16.0, 16.0]),
+                      jnp.zeros(128, bool))
+    assert float(path.cost) >= 1000 and int(path.status) == P.STATUS_RETRIES_REMOVED
+
+
+def test_long_paths_keep_their_first_nodes(grid):
+    _, gs = grid
+    cfg = P.PlannerConfig(max_path_len=2, direct_radius=4.0)
+    full = _find()(gs, jnp.array([0.0, 0.0]), jnp.array([16.0, 16.0]), jnp.zeros(128, bool))
+    short = _find(cfg)(gs, jnp.array([0.0, 0.0]), jnp.array([16.0, 16.0]), jnp.zeros(128, bool))
+    assert int(short.length) == 2
+    np.testing.assert_array_equal(short.nodes, full.nodes[:2])
+
+
+def test_find_path_vmaps_over_seeds_and_envs(grid):
+    _, gs = grid
+    fp = P.make_find_path(P.PlannerConfig(direct_radius=4.0), G.euclidean_distance)
+    graphs = jax.tree.map(lambda x: jnp.stack([x] * 3), gs)
+    starts = jnp.array([[0.0, 0.0], [16.0, 0.0], [8.0, 16.0]])
+    goal = jnp.array([0.0, 16.0])
+    batched = jax.jit(jax.vmap(fp, in_axes=(0, 0, None, None)))(
+        graphs, starts, goal, jnp.zeros(128, bool))
+    for i in range(3):
+        single = fp(gs, starts[i], goal, jnp.zeros(128, bool))
+        np.testing.assert_array_equal(batched.nodes[i], single.nodes)
+
+
+def test_bad_planner_config():
+    with pytest.raises(ValueError, match="attach_rule"):
+        P.make_find_path(P.PlannerConfig(attach_rule="nearest"), G.euclidean_distance)
+    with pytest.raises(ValueError, match="removed_penalty"):
+        P.make_find_path(P.PlannerConfig(removed_penalty=1e8), G.euclidean_distance)
+
+
+# ---- Oracle runs (no learning): the planner's own behaviour -------------------------------
+
+
+def test_oracle_routes_around_the_u_wall_without_refining():
+    layout = LAYOUTS["u"]
+    run = O.run_oracle(layout, (0, 0), (0, 16), G.GraphConfig(max_nodes=256),
+                       P.PlannerConfig(direct_radius=4.0), clearance=0.5, episodes=20)
+    assert run.success_episode is not None
+    assert run.refinements_before_success == 0  # never refines when it is not needed
+    pts = run.final_path
+    for a, b in zip(pts[:-1], pts[1:], strict=True):
+        assert O.segment_free(layout, a, b, 0.5)
+    assert O.path_length(pts) <= O.theorem_5_4_bound(48.0, 4.0, 2)  # centre-line path: 48
+
+
+def test_oracle_refines_through_the_bottleneck_only_when_needed():
+    layout = LAYOUTS["bottleneck"]
+    gcfg = G.GraphConfig(max_nodes=512, delta0=8.0)
+    run = O.run_oracle(layout, (0, 0), (0, 16), gcfg, P.PlannerConfig(direct_radius=8.0),
+                       clearance=0.5, episodes=50)
+    assert run.success_episode is not None
+    gs = run.graph
+    assert int(gs.num_refinements) > 0
+    assert int(gs.refine_requests) >= int(gs.num_refinements)  # each one answered a request
+    assert float(jnp.min(jnp.where(gs.active, gs.interval, jnp.inf))) < 8.0
+    pts = run.final_path
+    crossing = [p for p in pts if 6.0 < p[1] < 10.0 and p[0] > 10.0]
+    assert crossing and all(15.0 <= p[0] <= 17.0 for p in crossing)  # through the gap
+    for a, b in zip(pts[:-1], pts[1:], strict=True):
+        assert O.segment_free(layout, a, b, 0.5)
+    assert O.path_length(pts) <= O.theorem_5_4_bound(48.0, 8.0, 2)
