@@ -67,6 +67,7 @@ class Trainer(NamedTuple):
     init: Callable[[jax.Array], TrainState]
     epoch: Callable[[TrainState], tuple[TrainState, dict]]
     train: Callable[[jax.Array], tuple[TrainState, dict]]
+    evaluate: Callable[[TrainState], dict]
     num_epochs: int
     steps_per_epoch: int
     warmup_steps: int
@@ -432,7 +433,7 @@ def make_train(cfg: TrainConfig, env) -> Trainer:
         ts = init(key)
         return jax.lax.scan(lambda s, _: epoch(s), ts, None, length=num_epochs)
 
-    return Trainer(init, epoch, train, num_epochs, cfg.steps_per_epoch(env), cfg.warmup_steps(env))
+    return Trainer(init, epoch, train, evaluate, num_epochs, cfg.steps_per_epoch(env), cfg.warmup_steps(env))
 
 
 __all__ = ["TrainState", "Trainer", "Tracker", "make_train"]

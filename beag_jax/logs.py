@@ -1,0 +1,71 @@
+"""Host-side metric files: one row per (epoch, seed) in metrics.jsonl and metrics.csv, and
+seed-mean scalars as TensorBoard events."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+
+import numpy as np
+
+
+class MetricsWriter:
+    def __init__(self, run_dir: str, keep_through_epoch: int | None = None):
+        self.run_dir = run_dir
+        self.jsonl = os.path.join(run_dir, "metrics.jsonl")
+        self.csv = os.path.join(run_dir, "metrics.csv")
+        rows = read_rows(run_dir) if keep_through_epoch is not None else []
+        # On resume, rows after the restored checkpoint are dropped: they will be recomputed.
+        rows = [r for r in rows if keep_through_epoch is not None and r["epoch"] <= keep_through_epoch]
+        with open(self.jsonl, "w") as f:
+            for r in rows:
+                f.write(json.dumps(r) + "\n")
+        self.rows = rows
+        self._tb = None
+        try:
+            from tensorboardX import SummaryWriter
+
+            self._tb = SummaryWriter(os.path.join(run_dir, "tb"))
+        except ImportError:  # TensorBoard events are optional
+            pass
+
+    def write_epoch(self, epoch: int, metrics: dict, seeds: list[int]) -> list[dict]:
+        host = {k: np.asarray(v) for k, v in metrics.items()}
+        new = []
+        for i, seed in enumerate(seeds):
+            row = {"epoch": epoch, "seed": seed}
+            row.update({k: float(v[i]) for k, v in host.items()})
+            new.append(row)
+        with open(self.jsonl, "a") as f:
+            for r in new:
+                f.write(json.dumps(r) + "\n")
+        self.rows.extend(new)
+        self._write_csv()
+        if self._tb is not None:
+            step = int(np.mean(host["train/env_steps"]))
+            for k, v in host.items():
+                self._tb.add_scalar(k, float(np.mean(v)), step)
+            self._tb.flush()
+        return new
+
+    def _write_csv(self):
+        keys = sorted({k for r in self.rows for k in r}, key=lambda k: (k not in ("epoch", "seed"), k))
+        tmp = self.csv + ".tmp"
+        with open(tmp, "w", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=keys)
+            w.writeheader()
+            w.writerows(self.rows)
+        os.replace(tmp, self.csv)
+
+    def close(self):
+        if self._tb is not None:
+            self._tb.close()
+
+
+def read_rows(run_dir: str) -> list[dict]:
+    path = os.path.join(run_dir, "metrics.jsonl")
+    if not os.path.exists(path):
+        return []
+    with open(path) as f:
+        return [json.loads(line) for line in f if line.strip()]

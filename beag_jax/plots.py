@@ -1,0 +1,110 @@
+"""Plots of a run directory: success curves, the grid over the maze (paper Figures 2, 7) and
+where subgoal attempts went (Figure 1)."""
+
+from __future__ import annotations
+
+import glob
+import os
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.patches as mpatches  # noqa: E402
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from beag_jax.logs import read_rows  # noqa: E402
+
+
+def success_curve(run_dir: str, key: str = "eval/success", out: str | None = None) -> str:
+    rows = read_rows(run_dir)
+    if not rows:
+        raise ValueError(f"no metrics in {run_dir!r} (expected metrics.jsonl)")
+    epochs = sorted({r["epoch"] for r in rows})
+    steps = np.array([np.mean([r["train/env_steps"] for r in rows if r["epoch"] == e])
+                      for e in epochs])
+    vals = np.array([[r[key] for r in rows if r["epoch"] == e] for e in epochs])
+    mean, std = vals.mean(1), vals.std(1)
+    fig, ax = plt.subplots(figsize=(5, 3.5))
+    ax.plot(steps, mean, label=f"{key} (mean over {vals.shape[1]} seeds)")
+    ax.fill_between(steps, mean - std, mean + std, alpha=0.25)
+    ax.set_xlabel("env steps per seed")
+    ax.set_ylabel(key)
+    ax.set_ylim(-0.05, 1.05)
+    ax.grid(alpha=0.3)
+    ax.legend(loc="lower right", fontsize=8)
+    fig.tight_layout()
+    out = out or os.path.join(run_dir, "success.png")
+    fig.savefig(out, dpi=120)
+    plt.close(fig)
+    return out
+
+
+def draw_graph(ax, snap: dict, walls: np.ndarray | None, title: str = ""):
+    """One graph snapshot: edges, nodes (reached / untried / cut), refined nodes larger."""
+    n = int(snap["num_nodes"])
+    pos, nb = snap["pos"][:n], snap["neighbors"][:n]
+    if walls is not None:
+        for x0, x1, y0, y1 in walls:
+            ax.add_patch(mpatches.Rectangle((x0, y0), x1 - x0, y1 - y0, color="0.6"))
+    segs = [(pos[i], pos[j]) for i in range(n) for j in nb[i] if 0 <= j < n and j > i]
+    for a, b in segs:
+        ax.plot([a[0], b[0]], [a[1], b[1]], color="0.8", lw=0.5, zorder=1)
+    cut = snap["cut"][:n]
+    reached = snap["successes"][:n] > 0
+    refined = snap["interval"][:n] < snap["interval"][:n].max() - 1e-6
+    size = np.where(refined, 8, 16)
+    ax.scatter(*pos[~cut & ~reached].T, s=size[~cut & ~reached], c="tab:blue", label="untried",
+               zorder=2)
+    ax.scatter(*pos[reached].T, s=size[reached], c="tab:green", label="reached", zorder=3)
+    ax.scatter(*pos[cut].T, s=size[cut], c="tab:red", marker="x", label="cut (V_u)", zorder=4)
+    ax.set_aspect("equal")
+    ax.set_title(title, fontsize=9)
+
+
+def graph_figure(run_dir: str, walls: np.ndarray | None = None, out: str | None = None):
+    files = sorted(glob.glob(os.path.join(run_dir, "graphs", "epoch_*.npz")))
+    if not files:
+        return None
+    pick = files if len(files) <= 4 else [files[i] for i in np.linspace(0, len(files) - 1, 4)
+                                           .astype(int)]
+    fig, axes = plt.subplots(1, len(pick), figsize=(3.2 * len(pick), 3.4))
+    axes = np.atleast_1d(axes)
+    for ax, f in zip(axes, pick, strict=True):
+        snap = dict(np.load(f))
+        draw_graph(ax, snap, walls, f"epoch {int(snap['epoch'])}, "
+                   f"{int(snap['env_steps'])} steps, {int(snap['num_nodes'])} nodes")
+    axes[0].legend(fontsize=7, loc="upper right")
+    fig.tight_layout()
+    out = out or os.path.join(run_dir, "graph.png")
+    fig.savefig(out, dpi=120)
+    plt.close(fig)
+    return out
+
+
+def attempts_figure(run_dir: str, walls: np.ndarray | None = None, out: str | None = None):
+    files = sorted(glob.glob(os.path.join(run_dir, "graphs", "epoch_*.npz")))
+    if not files:
+        return None
+    snap = dict(np.load(files[-1]))
+    n = int(snap["num_nodes"])
+    fig, ax = plt.subplots(figsize=(4, 3.6))
+    if walls is not None:
+        for x0, x1, y0, y1 in walls:
+            ax.add_patch(mpatches.Rectangle((x0, y0), x1 - x0, y1 - y0, color="0.6"))
+    v = snap["visits"][:n]
+    sc = ax.scatter(*snap["pos"][:n].T, c=v, s=10 + 60 * v / max(v.max(), 1), cmap="viridis")
+    fig.colorbar(sc, ax=ax, label="subgoal attempts")
+    ax.set_aspect("equal")
+    ax.set_title(f"where subgoal attempts went (epoch {int(snap['epoch'])})", fontsize=9)
+    fig.tight_layout()
+    out = out or os.path.join(run_dir, "attempts.png")
+    fig.savefig(out, dpi=120)
+    plt.close(fig)
+    return out
+
+
+def plot_run(run_dir: str, walls: np.ndarray | None = None) -> list[str]:
+    outs = [success_curve(run_dir)]
+    outs += [p for p in (graph_figure(run_dir, walls), attempts_figure(run_dir, walls)) if p]
+    return outs

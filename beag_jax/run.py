@@ -1,0 +1,183 @@
+"""Host side of a run: run directory, epoch loop with progress, metrics, graphs, checkpoints.
+
+The host only steps through epochs: `jit(vmap(trainer.epoch))` with the state donated, then
+writes that epoch's rows. Seeds are sharded over all local devices when more than one is visible
+(a 1-D `jax.sharding.Mesh` over the seed axis); seed i always uses key fold_in(key(base), i),
+so its result does not depend on how many seeds or devices ran beside it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import time
+
+import jax
+import numpy as np
+from jax.sharding import Mesh, NamedSharding
+from jax.sharding import PartitionSpec as PS
+
+import envs
+from beag_jax import checkpoint
+from beag_jax.config import TrainConfig
+from beag_jax.logs import MetricsWriter
+from beag_jax.train import TrainState, make_train
+
+
+def make_env(cfg: TrainConfig):
+    kw = {"goal_setting": cfg.goal_setting}
+    if cfg.episode_length is not None:
+        kw["max_episode_steps"] = cfg.episode_length
+    return envs.make(cfg.env, **kw)
+
+
+def seed_keys(base_seed: int, seeds: list[int]) -> jax.Array:
+    return jax.vmap(lambda i: jax.random.fold_in(jax.random.key(base_seed), i))(
+        np.asarray(seeds, np.uint32))
+
+
+def config_to_dict(cfg) -> dict:
+    return dataclasses.asdict(cfg)
+
+
+def config_from_dict(d: dict) -> TrainConfig:
+    """Inverse of `config_to_dict` (config.json -> TrainConfig)."""
+    from beag_jax.agent import AgentConfig
+    from beag_jax.buffer import BufferConfig
+    from beag_jax.graph import GraphConfig
+    from beag_jax.networks import NetworkConfig
+    from beag_jax.planner import PlannerConfig
+
+    d = dict(d)
+    agent = dict(d.pop("agent"))
+    agent["networks"] = NetworkConfig(
+        **{**agent["networks"], "hidden": tuple(agent["networks"]["hidden"])})
+    graph = dict(d.pop("graph"))
+    if graph.get("grid_origin") is not None:
+        graph["grid_origin"] = tuple(graph["grid_origin"])
+    planner = PlannerConfig(**d.pop("planner"))
+    buffer = BufferConfig(**d.pop("buffer"))
+    return TrainConfig(**d, agent=AgentConfig(**agent), graph=GraphConfig(**graph),
+                       planner=planner, buffer=buffer)
+
+
+def _seed_sharding(num_seeds: int):
+    devices = jax.devices()
+    if len(devices) <= 1 or num_seeds % len(devices):
+        return None
+    return NamedSharding(Mesh(np.asarray(devices), ("seeds",)), PS("seeds"))
+
+
+def save_graph_snapshot(run_dir: str, state: TrainState, epoch: int, seed_index: int = 0):
+    g = jax.tree.map(lambda x: np.asarray(x[seed_index]), state.graph)
+    os.makedirs(os.path.join(run_dir, "graphs"), exist_ok=True)
+    np.savez_compressed(
+        os.path.join(run_dir, "graphs", f"epoch_{epoch:04d}.npz"),
+        pos=g.pos, neighbors=g.neighbors, cut=g.cut, successes=g.successes,
+        attempts=g.attempts, interval=g.interval, num_nodes=g.num_nodes,
+        visits=np.asarray(state.visits[seed_index]), epoch=epoch,
+        env_steps=int(np.asarray(state.env_steps[seed_index])),
+    )
+
+
+@dataclasses.dataclass
+class RunResult:
+    run_dir: str
+    rows: list
+    epochs_done: int
+    stopped_on_nonfinite: bool
+    wall_s: float
+    compile_s: float
+
+
+def train_run(
+    cfg: TrainConfig,
+    run_dir: str,
+    seeds: int | list[int] = 1,
+    base_seed: int = 0,
+    resume: bool = False,
+    max_epochs: int | None = None,
+    checkpoint_every: int = 5,
+    graph_every: int = 1,
+    progress: bool = True,
+    on_epoch=None,
+) -> RunResult:
+    """Train `seeds` seeds of `cfg` into `run_dir` (created); `resume` continues from its last
+    checkpoint. `max_epochs` stops early (the config's epoch count stays the target)."""
+    seed_list = list(range(seeds)) if isinstance(seeds, int) else list(seeds)
+    if not seed_list:
+        raise ValueError(f"seeds={seeds}; must be >= 1")
+    if checkpoint_every < 1:
+        raise ValueError(f"checkpoint_every={checkpoint_every}; must be >= 1")
+    env = make_env(cfg)
+    trainer = make_train(cfg, env)  # validates the config before anything is traced
+    os.makedirs(run_dir, exist_ok=True)
+    meta_path = os.path.join(run_dir, "config.json")
+    if not resume:
+        with open(meta_path, "w") as f:
+            json.dump({"config": config_to_dict(cfg), "seeds": seed_list, "base_seed": base_seed,
+                       "num_epochs": trainer.num_epochs, "steps_per_epoch": trainer.steps_per_epoch,
+                       "warmup_steps": trainer.warmup_steps}, f, indent=2)
+    keys = seed_keys(base_seed, seed_list)
+    sharding = _seed_sharding(len(seed_list))
+    if sharding is not None:
+        keys = jax.device_put(keys, sharding)
+    init_fn = jax.jit(jax.vmap(trainer.init))
+    epoch_fn = jax.jit(jax.vmap(trainer.epoch), donate_argnums=0)
+    t0 = time.time()
+    state = init_fn(keys)
+    mgr = checkpoint.manager(os.path.join(run_dir, "checkpoints"))
+    start_epoch = 0
+    if resume:
+        restored, step = checkpoint.restore(mgr, state)
+        if restored is None:
+            raise ValueError(f"--resume {run_dir!r}: no checkpoint found in {run_dir}/checkpoints")
+        state, start_epoch = restored, int(step)
+        if sharding is not None:
+            state = jax.device_put(state, sharding)
+    writer = MetricsWriter(run_dir, keep_through_epoch=start_epoch if resume else None)
+    last = trainer.num_epochs if max_epochs is None else min(trainer.num_epochs,
+                                                             start_epoch + max_epochs)
+    if not resume:
+        save_graph_snapshot(run_dir, state, 0)
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=trainer.num_epochs, initial=start_epoch, unit="epoch",
+                   desc=f"{cfg.env} x{len(seed_list)} seeds")
+    compile_s, stopped = 0.0, False
+    epochs_done = start_epoch
+    for ep in range(start_epoch, last):
+        t_ep = time.time()
+        state, metrics = epoch_fn(state)
+        metrics = jax.device_get(metrics)
+        dt = time.time() - t_ep
+        if ep == start_epoch:
+            compile_s = dt
+        epochs_done = ep + 1
+        rows = writer.write_epoch(epochs_done, metrics, seed_list)
+        if graph_every and (epochs_done % graph_every == 0 or epochs_done == last):
+            save_graph_snapshot(run_dir, state, epochs_done)
+        nonfinite = float(np.max(metrics.get("train/nonfinite", np.zeros(1)))) > 0
+        if epochs_done % checkpoint_every == 0 or epochs_done == last or nonfinite:
+            checkpoint.save(mgr, epochs_done, state)
+        if bar is not None:
+            sps = trainer.steps_per_epoch * len(seed_list) / max(dt, 1e-9)
+            bar.set_postfix({"env_steps": int(np.mean(metrics["train/env_steps"])),
+                             "steps/s": f"{sps:.0f}",
+                             "success": f"{np.mean(metrics['eval/success']):.2f}"})
+            bar.update(1)
+        if on_epoch is not None:
+            on_epoch(epochs_done, rows)
+        if nonfinite and cfg.stop_on_nonfinite:
+            print(f"stopping: non-finite learner loss at epoch {epochs_done}; data and "
+                  f"checkpoint kept in {run_dir}")
+            stopped = True
+            break
+    if bar is not None:
+        bar.close()
+    writer.close()
+    mgr.close()
+    return RunResult(run_dir, writer.rows, epochs_done, stopped, time.time() - t0, compile_s)

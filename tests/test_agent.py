@@ -1,0 +1,193 @@
+"""Losses against hand-worked values, the distance/Q mapping, HER sampling and the ring buffer."""
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import envs
+from beag_jax import buffer as B
+from beag_jax import losses as L
+from beag_jax.agent import AgentConfig, make_agent
+from beag_jax.networks import Networks, distance_from_q, q_from_distance
+
+
+def test_distance_q_mapping_and_inverse():
+    gamma = 0.99
+    d = jnp.array([0.0, 1.0, 10.0, 160.0])
+    q = q_from_distance(d, gamma)
+    np.testing.assert_allclose(q[:2], [0.0, -1.0], atol=1e-5)  # one step costs -1
+    np.testing.assert_allclose(q[2], -(1 - 0.99**10) / 0.01, rtol=1e-5)
+    np.testing.assert_allclose(distance_from_q(q, gamma), d, rtol=1e-4, atol=1e-3)
+
+
+def _const_nets(actor_out, critic_d):
+    """Networks whose outputs are fixed numbers, for hand-worked losses."""
+    return Networks(
+        actor_init=None,
+        actor_apply=lambda p, o, g: jnp.broadcast_to(actor_out * p["scale"], o.shape[:-1] + (1,)),
+        critic_init=None,
+        critic_apply=lambda p, o, g, a: jnp.broadcast_to(
+            jnp.asarray(critic_d) * p["scale"], o.shape[:-1] + (2,)),
+    )
+
+
+def test_critic_loss_hand_worked_with_clipping(key):
+    gamma = 0.5  # Q(d) = -(1 - 0.5^d) / 0.5
+    nets = _const_nets(0.0, [1.0, 2.0])  # target Qs: -1, -1.5 -> min -1.5
+    batch = L.Transition(obs=jnp.zeros((2, 1)), action=jnp.zeros((2, 1)),
+                         next_obs=jnp.zeros((2, 1)), goal=jnp.zeros((2, 1)),
+                         reward=jnp.array([0.0, -1.0]))
+    p = {"scale": 1.0}
+    loss, m = L.critic_loss(p, p, p, batch, key, nets, gamma, clip_return=1.2, target_noise=0.0)
+    # y = r + 0.5 * (-1.5) = [-0.75, -1.75] -> clipped to [-0.75, -1.2]
+    np.testing.assert_allclose(m["critic/q_target"], np.mean([-0.75, -1.2]), rtol=1e-6)
+    q = np.array([-1.0, -1.5])  # online critics: same fixed distances
+    y = np.array([-0.75, -1.2])
+    want = sum(np.mean((qi - y) ** 2) for qi in q)
+    np.testing.assert_allclose(loss, want, rtol=1e-6)
+    # Upper clip at 0: a positive bootstrap (d < 0) is clipped.
+    nets_pos = _const_nets(0.0, [-1.0, -1.0])
+    _, m = L.critic_loss(p, p, p, batch._replace(reward=jnp.zeros(2)), key, nets_pos, gamma,
+                         1.2, 0.0)
+    assert float(m["critic/q_target"]) == 0.0
+
+
+def test_actor_loss_hand_worked():
+    gamma = 0.5
+    nets = _const_nets(2.0, [1.0, 3.0])
+    batch = L.Transition(jnp.zeros((3, 1)), jnp.zeros((3, 1)), jnp.zeros((3, 1)),
+                         jnp.zeros((3, 1)), jnp.zeros(3))
+    loss, m = L.actor_loss({"scale": 1.0}, {"scale": 1.0}, batch, nets, gamma, action_l2=0.1,
+                           action_max=4.0)
+    # -Q1 = 1, l2 = (2/4)^2 = 0.25
+    np.testing.assert_allclose(loss, 1.0 + 0.1 * 0.25, rtol=1e-6)
+
+
+def _filled_buffer(key, episodes=6, t_len=20, num_envs=2, capacity=6):
+    buf = B.init_buffer(B.BufferConfig(capacity_episodes=capacity), num_envs, t_len, 3, 2, 1)
+    for ep in range(episodes // num_envs):
+        ids = jnp.arange(num_envs) + ep * num_envs
+        # obs / achieved encode (episode id, t) so samples can be traced back.
+        buf = B.add_first(buf, jnp.stack([ids, 0 * ids, 0 * ids], -1).astype(jnp.float32),
+                          jnp.stack([ids, 0 * ids], -1).astype(jnp.float32))
+        for t in range(t_len):
+            tt = jnp.full(num_envs, t + 1.0)
+            buf = B.add_step(buf, t, jnp.full((num_envs, 1), float(t)),
+                             jnp.stack([ids, -jnp.ones(num_envs)], -1).astype(jnp.float32),
+                             jnp.stack([ids, tt, 0 * tt], -1).astype(jnp.float32),
+                             jnp.stack([ids, tt], -1).astype(jnp.float32))
+        buf = B.end_episodes(buf)
+    return buf
+
+
+def test_ring_buffer_fifo_keeps_episodes_intact(key):
+    buf = _filled_buffer(key, episodes=10, capacity=6)
+    # 10 episodes through 6 slots, 2 being (re)written: the 4 newest finished ones remain.
+    assert int(buf.num_finished) == 4
+    batch = B.sample(B.BufferConfig(her_future_p=0.0), buf, key, 512, 0.5)
+    ep_ids = np.asarray(batch.obs[:, 0])
+    assert set(ep_ids.tolist()) == {6.0, 7.0, 8.0, 9.0}
+    # Every transition is consecutive within one episode.
+    np.testing.assert_array_equal(batch.next_obs[:, 0], batch.obs[:, 0])
+    np.testing.assert_array_equal(batch.next_obs[:, 1], batch.obs[:, 1] + 1)
+    np.testing.assert_array_equal(batch.action[:, 0], batch.obs[:, 1])
+
+
+def test_her_offsets_stay_in_episode_and_follow_spec(key):
+    t_len, h = 20, 5
+    buf = _filled_buffer(key, episodes=6, t_len=t_len, capacity=8)
+    cfg = B.BufferConfig(her_future_p=0.8, her_max_offset=h)
+    batch = B.sample(cfg, buf, key, 20000, reward_threshold=0.5)
+    t = np.asarray(batch.obs[:, 1])
+    g = np.asarray(batch.goal)
+    relabelled = g[:, 1] >= 0
+    assert abs(relabelled.mean() - 0.8) < 0.02
+    np.testing.assert_array_equal(g[relabelled, 0], np.asarray(batch.obs[relabelled, 0]))
+    off = g[relabelled, 1] - t[relabelled]
+    tr = t[relabelled]
+    assert off.min() >= 1 and np.all(off <= np.minimum(t_len - tr, h))
+    # Uniform over 1..min(T - t, h): check one t far from the end.
+    sel = off[tr == 3]
+    counts = np.bincount(sel.astype(int), minlength=h + 1)[1:]
+    assert np.all(np.abs(counts / counts.sum() - 1 / h) < 0.06)
+    # Reward: 0 exactly when phi(s_{t+1}) is within delta_r of the goal.
+    hit = np.isclose(g[:, 1], t + 1) & relabelled
+    np.testing.assert_array_equal(np.asarray(batch.reward) == 0.0, hit)
+
+
+def test_bad_buffer_config():
+    with pytest.raises(ValueError, match="capacity_episodes"):
+        B.init_buffer(B.BufferConfig(capacity_episodes=3), 2, 10, 3, 2, 1)
+
+
+@pytest.fixture(scope="module")
+def point_env():
+    return envs.make("point-maze-u")
+
+
+def _batch(key, env, n=64):
+    k1, k2, k3, k4 = jax.random.split(key, 4)
+    obs = jax.random.normal(k1, (n, env.observation_size))
+    return L.Transition(obs, jax.random.uniform(k2, (n, env.action_size), minval=-1, maxval=1),
+                        obs + 0.1 * jax.random.normal(k3, obs.shape),
+                        jax.random.normal(k4, (n, env.goal_size)), -jnp.ones(n))
+
+
+def test_vmap_update_equals_per_seed_updates(point_env, key):
+    cfg = AgentConfig(networks=dataclasses.replace(AgentConfig().networks, hidden=(32, 32)))
+    agent = make_agent(cfg, point_env)
+    keys = jax.random.split(key, 3)
+    states = jax.vmap(agent.init)(keys)
+    batches = jax.vmap(lambda k: _batch(k, point_env))(keys)
+    upd_keys = jax.random.split(jax.random.key(1), 3)
+    traces = []
+
+    def upd(s, b, k):
+        traces.append(1)
+        return agent.update(s, b, k)
+
+    vupd = jax.jit(jax.vmap(upd))
+    out, m = vupd(states, batches, upd_keys)
+    out, m = vupd(out, batches, upd_keys)
+    assert len(traces) == 1  # no retracing
+    single = jax.jit(agent.update)
+    for i in range(3):
+        s_i = jax.tree.map(lambda x: x[i], states)
+        b_i = jax.tree.map(lambda x: x[i], batches)
+        s_i, _ = single(s_i, b_i, upd_keys[i])
+        s_i, _ = single(s_i, b_i, upd_keys[i])
+        for a, b in zip(jax.tree.leaves(s_i), jax.tree.leaves(jax.tree.map(lambda x: x[i], out)),
+                        strict=True):
+            np.testing.assert_allclose(a, b, rtol=2e-4, atol=2e-5)
+    assert int(out.steps[0]) == 2
+
+
+def test_nonfinite_loss_is_reported_and_not_applied(point_env, key):
+    agent = make_agent(AgentConfig(), point_env)
+    s = agent.init(key)
+    bad = _batch(key, point_env)._replace(reward=jnp.full(64, jnp.nan))
+    s2, m = jax.jit(agent.update)(s, bad, key)
+    assert float(m["train/nonfinite"]) == 1.0
+    for a, b in zip(jax.tree.leaves(s.critic), jax.tree.leaves(s2.critic), strict=True):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_exploration_noise_and_random_actions(point_env, key):
+    agent = make_agent(AgentConfig(random_action_prob=1.0), point_env)
+    s = agent.init(key)
+    obs = jnp.zeros((4096, 4))
+    a = agent.act(s.actor, obs, jnp.zeros((4096, 2)), key, True)
+    assert float(jnp.max(jnp.abs(a))) <= 1.0
+    assert abs(float(jnp.std(a)) - 1 / np.sqrt(3)) < 0.03  # uniform on [-1, 1]
+    det = agent.act(s.actor, obs, jnp.zeros((4096, 2)), key, False)
+    np.testing.assert_array_equal(det, det[0][None].repeat(4096, 0))
+    d = agent.distance(s, obs[:3], jnp.ones((3, 2)))
+    assert d.shape == (3,) and bool(jnp.all(d >= 0))
+
+
+def test_bad_agent_config(point_env):
+    with pytest.raises(ValueError, match="gamma"):
+        make_agent(AgentConfig(gamma=1.0), point_env)
