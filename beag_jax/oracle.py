@@ -47,7 +47,10 @@ def run_oracle(
     key: jax.Array | None = None,
     snapshot_every: int = 0,
 ) -> OracleRun:
-    """Episodes of Algorithm 1 with the oracle mover, until g is reached or `episodes` run out."""
+    """Episodes of Algorithm 1 with the oracle mover, until g is reached or `episodes` run out.
+
+    With `snapshot_every` > 0 the graph is kept after every refinement and every
+    `snapshot_every` episodes (for pictures)."""
     key = jax.random.key(0) if key is None else key
     lo, hi = np.asarray(layout.goal_low, float), np.asarray(layout.goal_high, float)
     gs = G.init_graph(graph_cfg, lo, hi)
@@ -71,7 +74,10 @@ def run_oracle(
         for _ in range(max_moves):
             if replan:
                 key, key_plan = jax.random.split(key)
+                before = int(gs.num_refinements)
                 gs, path = plan(gs, jnp.asarray(pos), jnp.asarray(goal), removed, key_plan)
+                if snapshot_every and int(gs.num_refinements) > before:
+                    snapshots.append((ep, gs))
                 p = 0
                 replan = False
             length = int(path.length)

@@ -67,14 +67,15 @@ class Layout:
         return np.asarray(self.walls, np.float32).reshape(-1, 4)
 
     def free_space(self, points, margin: float = 0.0, xp=np):
-        """(..., 2) points -> (...,) bool: inside the goal box and outside every wall
-        (both grown by `margin`). `xp` = numpy or jax.numpy."""
+        """(..., 2) points -> (...,) bool: inside the goal box and outside every (closed) wall
+        box, both grown by `margin`. `xp` = numpy or jax.numpy."""
         w = xp.asarray(self.walls_array)
         x = points[..., 0:1]
         y = points[..., 1:2]
+        # Closed boxes: a point on a face shared by two wall cells is inside the wall.
         inside_wall = (
-            (x > w[:, 0] - margin) & (x < w[:, 1] + margin)
-            & (y > w[:, 2] - margin) & (y < w[:, 3] + margin)
+            (x >= w[:, 0] - margin) & (x <= w[:, 1] + margin)
+            & (y >= w[:, 2] - margin) & (y <= w[:, 3] + margin)
         )
         lo = xp.asarray(self.goal_low)
         hi = xp.asarray(self.goal_high)

@@ -1,0 +1,107 @@
+"""Env steps/s of every environment at several batch sizes (compile time apart), plus the
+plain ant (no walls) and, on CPU, C MuJoCo's `mujoco.rollout` on the same model.
+
+    python benchmarks/bench_env_step.py --envs antmaze-u --batches 1 64 --out benchmarks/rows.jsonl
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+import envs  # noqa: E402
+from benchmarks.common import emit, row, timed  # noqa: E402
+
+
+def bench_env(env, batch: int, steps: int):
+    reset = jax.jit(jax.vmap(env.reset))
+    state = reset(jax.random.split(jax.random.key(0), batch))
+
+    @jax.jit
+    def rollout(state, key):
+        def f(s, k):
+            a = jax.random.uniform(k, (batch, env.action_size), minval=-env.action_max,
+                                   maxval=env.action_max)
+            return jax.vmap(env.step)(s, a), None
+
+        return jax.lax.scan(f, state, jax.random.split(key, steps))[0].obs
+
+    first, run, obs = timed(rollout, state, jax.random.key(1), repeats=2)
+    assert bool(jnp.all(jnp.isfinite(obs))), "non-finite observation"
+    return first - run, run, batch * steps / run
+
+
+def bench_c_rollout(xml: str, nstate: int, steps: int, frame_skip: int, nu: int) -> float:
+    import mujoco
+    from mujoco import rollout
+
+    m = mujoco.MjModel.from_xml_string(xml)
+    d = mujoco.MjData(m)
+    state0 = np.zeros((nstate, mujoco.mj_stateSize(m, mujoco.mjtState.mjSTATE_FULLPHYSICS)))
+    for i in range(nstate):
+        mujoco.mj_resetData(m, d)
+        mujoco.mj_getState(m, d, state0[i], mujoco.mjtState.mjSTATE_FULLPHYSICS)
+    ctrl = np.random.default_rng(0).uniform(-30, 30, (nstate, steps * frame_skip, nu))
+    t0 = time.perf_counter()
+    rollout.rollout(m, d, state0, ctrl)
+    return nstate * steps / (time.perf_counter() - t0)
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--envs", nargs="+", default=["antmaze-u"])
+    ap.add_argument("--batches", nargs="+", type=int, default=[1, 64])
+    ap.add_argument("--steps", type=int, default=20)
+    ap.add_argument("--integrator", default="RK4")
+    ap.add_argument("--plain", action="store_true", help="also the ant without walls")
+    ap.add_argument("--c-rollout", action="store_true", help="also C MuJoCo, one thread")
+    ap.add_argument("--out", default=None)
+    a = ap.parse_args()
+    rows = []
+    for name in a.envs:
+        kw = {"integrator": a.integrator} if name.startswith("antmaze") else {}
+        env = envs.make(name, **kw)
+        variants = [(name, env)]
+        if a.plain and name.startswith("antmaze"):
+            from envs.ant_maze import AntMaze
+
+            plain = AntMaze("u", integrator=a.integrator)
+            plain.layout = plain.layout.__class__("none", (), plain.layout.goal_low,
+                                                  plain.layout.goal_high)
+            from envs.ant_maze import ant_maze_xml
+            import mujoco
+            from mujoco import mjx
+
+            plain.xml = ant_maze_xml(np.zeros((0, 4)), max_geom_pairs=None,
+                                     integrator=a.integrator)
+            plain.mj_model = mujoco.MjModel.from_xml_string(plain.xml)
+            plain.mjx_model = mjx.put_model(plain.mj_model)
+            variants.append(("ant-no-walls", plain))
+        for label, e in variants:
+            for b in a.batches:
+                compile_s, run_s, sps = bench_env(e, b, a.steps)
+                extra = {}
+                if hasattr(e, "collision_summary"):
+                    extra = e.collision_summary()
+                rows.append(row("env_step", env=label, batch=b, steps=a.steps,
+                                integrator=a.integrator if label != "reacher3d-wall" else "RK4",
+                                jit_s=round(compile_s, 2), run_s=round(run_s, 4),
+                                steps_per_s=round(sps, 1), **extra))
+                emit(rows[-1:], a.out)
+            if a.c_rollout and hasattr(e, "xml"):
+                c_sps = bench_c_rollout(e.xml, 16, a.steps, getattr(e, "frame_skip", 5),
+                                        e.action_size)
+                rows.append(row("env_step_c_mujoco_rollout", env=label, batch=16,
+                                threads=1, steps_per_s=round(c_sps, 1)))
+                emit(rows[-1:], a.out)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,106 @@
+"""FindPath speed: jitted Bellman-Ford FindPath (alone, and with weight recomputation through a
+3x256 MLP distance plus one refinement) at several capacities, batched over seeds, against
+networkx's shortest_path (the released code's) and scipy's dijkstra on the same graphs.
+
+    python benchmarks/bench_planner.py --caps 256 1024 4096 --seeds 1 64 --out benchmarks/rows.jsonl
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+from beag_jax import graph as G  # noqa: E402
+from beag_jax import planner as P  # noqa: E402
+from beag_jax.networks import MLP  # noqa: E402
+from benchmarks.common import emit, row, timed  # noqa: E402
+
+
+def grid_for_capacity(cap: int):
+    side = int(np.floor(np.sqrt(cap * 0.9)))  # leave room for one refinement
+    lo, hi = np.zeros(2), np.full(2, float(side))
+    cfg = G.GraphConfig(max_nodes=cap, delta0=1.0, max_degree=24)
+    return cfg, lo, hi, G.init_graph(cfg, lo, hi)
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--caps", nargs="+", type=int, default=[256, 1024])
+    ap.add_argument("--seeds", nargs="+", type=int, default=[1, 64])
+    ap.add_argument("--reference", action="store_true", help="networkx and scipy rows (CPU)")
+    ap.add_argument("--out", default=None)
+    a = ap.parse_args()
+    mlp = MLP((256, 256, 256), 1)
+    params = mlp.init(jax.random.key(0), jnp.zeros((1, 4)))
+
+    def mlp_distance(u, v):
+        return jnp.abs(mlp.apply(params, jnp.concatenate([u, v], -1))[..., 0]) + 1.0
+
+    rows = []
+    for cap in a.caps:
+        cfg, lo, hi, gs = grid_for_capacity(cap)
+        n0 = int(gs.num_nodes)
+        start, goal = jnp.asarray(lo + 0.3), jnp.asarray(hi - 1.3)
+        pcfg = P.PlannerConfig(direct_radius=1.0)
+        fp_euc = P.make_find_path(pcfg, G.euclidean_distance)
+        fp_mlp = P.make_find_path(pcfg, mlp_distance)
+        refine = G.make_refine(cfg, lo, hi)
+        gs = gs.replace(cut=gs.cut.at[n0 // 2].set(True))
+
+        def find_only(g):
+            return fp_euc(g, start, goal, jnp.zeros(cap, bool)).cost
+
+        def full(g, key):
+            g = G.update_weights(refine(g, key), mlp_distance)
+            return fp_mlp(g, start, goal, jnp.zeros(cap, bool)).cost
+
+        for s in a.seeds:
+            graphs = jax.tree.map(lambda x: jnp.stack([x] * s), gs)
+            keys = jax.random.split(jax.random.key(1), s)
+            f1 = jax.jit(jax.vmap(find_only))
+            c1, r1, _ = timed(f1, graphs, repeats=5)
+            f2 = jax.jit(jax.vmap(full))
+            c2, r2, _ = timed(f2, graphs, keys, repeats=5)
+            rows.append(row("find_path", capacity=cap, nodes=n0, seeds=s,
+                            jit_s=round(c1 - r1, 3), run_ms=round(r1 * 1e3, 3)))
+            rows.append(row("find_path_with_weights_and_refine", capacity=cap, nodes=n0,
+                            seeds=s, edges=int(np.sum(np.asarray(gs.neighbors) >= 0)),
+                            jit_s=round(c2 - r2, 3), run_ms=round(r2 * 1e3, 3)))
+            emit(rows[-2:], a.out)
+        if a.reference:
+            import networkx as nx
+            import scipy.sparse as sp
+            from scipy.sparse.csgraph import dijkstra
+
+            nb, w = np.asarray(gs.neighbors), np.asarray(gs.base_weight)
+            rr, cc = np.nonzero(nb >= 0)
+            graph = nx.DiGraph()
+            graph.add_weighted_edges_from(zip(rr.tolist(), nb[rr, cc].tolist(),
+                                              w[rr, cc].tolist(), strict=True))
+            src, dst = 0, n0 - 1
+            t0 = time.perf_counter()
+            for _ in range(20):
+                nx.shortest_path(graph, src, dst, weight="weight")
+            nx_ms = (time.perf_counter() - t0) / 20 * 1e3
+            mat = sp.csr_matrix((w[rr, cc], (rr, nb[rr, cc])), shape=(cap, cap))
+            t0 = time.perf_counter()
+            for _ in range(20):
+                dijkstra(mat, directed=True, indices=src)
+            sp_ms = (time.perf_counter() - t0) / 20 * 1e3
+            rows.append(row("find_path_networkx", capacity=cap, nodes=n0, seeds=1,
+                            run_ms=round(nx_ms, 3)))
+            rows.append(row("find_path_scipy_dijkstra", capacity=cap, nodes=n0, seeds=1,
+                            run_ms=round(sp_ms, 3)))
+            emit(rows[-2:], a.out)
+
+
+if __name__ == "__main__":
+    main()

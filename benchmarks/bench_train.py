@@ -1,0 +1,88 @@
+"""End-to-end env steps/s of one training epoch, summed over seeds, with the share of time in
+physics, learner and planner, compile time and peak device memory.
+
+Shares are measured by ablation on the same config: the epoch with the learner off
+(updates_per_env_step = 0) and a physics-only rollout of the same number of env steps.
+
+    python benchmarks/bench_train.py --env antmaze-u --seeds 1 8 --out benchmarks/rows.jsonl
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import os
+import sys
+
+import jax
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+import envs  # noqa: E402
+from beag_jax.config import get_preset  # noqa: E402
+from beag_jax.run import seed_keys  # noqa: E402
+from beag_jax.train import make_train  # noqa: E402
+from benchmarks.bench_env_step import bench_env  # noqa: E402
+from benchmarks.common import emit, row, timed  # noqa: E402
+
+
+def peak_bytes():
+    try:
+        return jax.devices()[0].memory_stats().get("peak_bytes_in_use")
+    except Exception:  # noqa: BLE001 - CPU has no memory stats
+        return None
+
+
+def epoch_time(cfg, env, seeds):
+    tr = make_train(cfg, env)
+    init = jax.jit(jax.vmap(tr.init))
+    ep = jax.jit(jax.vmap(tr.epoch))
+    state = jax.block_until_ready(init(seed_keys(0, list(range(seeds)))))
+    first, run, _ = timed(lambda s: ep(s)[0].env_steps, state, repeats=1)
+    return first - run, run, tr.steps_per_epoch
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--env", default="antmaze-u")
+    ap.add_argument("--preset", default="paper")
+    ap.add_argument("--seeds", nargs="+", type=int, default=[1, 8])
+    ap.add_argument("--num-envs", type=int, default=8)
+    ap.add_argument("--episodes", type=int, default=8, help="episodes per epoch (timed)")
+    ap.add_argument("--episode-length", type=int, default=None)
+    ap.add_argument("--updates-per-env-step", type=float, default=1.0)
+    ap.add_argument("--batch", type=int, default=1024)
+    ap.add_argument("--ablate", action="store_true", help="also learner-off and physics-only")
+    ap.add_argument("--out", default=None)
+    a = ap.parse_args()
+    env = envs.make(a.env)
+    base = get_preset(a.preset, a.env, env)
+    t_len = a.episode_length or env.max_episode_steps
+    cfg = dataclasses.replace(
+        base, num_envs=a.num_envs, episodes_per_epoch=a.episodes, warmup_episodes=a.num_envs,
+        episode_length=a.episode_length, tau_t=min(base.tau_t, t_len - 1),
+        updates_per_env_step=a.updates_per_env_step, batch_size=a.batch,
+        buffer=dataclasses.replace(base.buffer, capacity_episodes=max(4 * a.num_envs, 64)),
+    )
+    if a.episode_length:
+        env = envs.make(a.env, max_episode_steps=a.episode_length)
+    rows = []
+    for s in a.seeds:
+        comp, run, steps = epoch_time(cfg, env, s)
+        total = steps * s
+        fields = dict(env=a.env, preset=a.preset, seeds=s, num_envs=a.num_envs,
+                      updates_per_env_step=a.updates_per_env_step, batch=a.batch,
+                      env_steps_timed=total, jit_s=round(comp, 2), run_s=round(run, 3),
+                      env_steps_per_s=round(total / run, 1), peak_bytes=peak_bytes())
+        if a.ablate:
+            _, run_nl, _ = epoch_time(dataclasses.replace(cfg, updates_per_env_step=0.0), env, s)
+            _, phys_run, _ = bench_env(env, s * a.num_envs, t_len)
+            phys = phys_run * (steps / (a.num_envs * t_len))
+            fields.update(share_learner=round(max(run - run_nl, 0) / run, 3),
+                          share_physics=round(min(phys, run_nl) / run, 3),
+                          share_planner_and_rest=round(max(run_nl - phys, 0) / run, 3))
+        rows.append(row("train_epoch", **fields))
+        emit(rows[-1:], a.out)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,142 @@
+"""Learner updates/s at batch 1024 for several vmapped seed counts (compile apart), the FLOPs of
+one update (XLA's cost analysis), and the achieved FLOP/s against a measured dense matmul.
+With --torch, the same update written the released code's way in PyTorch, on the same CPU.
+
+    python benchmarks/bench_update.py --seeds 1 8 64 --out benchmarks/rows.jsonl
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+
+import jax
+import jax.numpy as jnp
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+import envs  # noqa: E402
+from beag_jax.agent import AgentConfig, make_agent  # noqa: E402
+from beag_jax.losses import Transition  # noqa: E402
+from benchmarks.common import emit, row, timed  # noqa: E402
+
+
+def fake_batch(key, n, env):
+    k = jax.random.split(key, 4)
+    obs = jax.random.normal(k[0], (n, env.observation_size))
+    return Transition(obs, jax.random.uniform(k[1], (n, env.action_size), minval=-30, maxval=30),
+                      obs + 0.01, jax.random.normal(k[2], (n, env.goal_size)),
+                      -jnp.ones(n))
+
+
+def matmul_rate(dtype=jnp.float32, n=4096):
+    x = jnp.ones((n, n), dtype) * 0.5
+    f = jax.jit(lambda a: a @ a)
+    _, run, _ = timed(f, x, repeats=5)
+    return 2 * n**3 / run
+
+
+def torch_update_rate(batch: int, steps: int = 20) -> float:
+    """The released LowLearner step (critic twice, actor, polyak) with the same networks."""
+    import torch
+    from torch import nn
+
+    def mlp(i, o):
+        return nn.Sequential(nn.Linear(i, 256), nn.ReLU(), nn.Linear(256, 256), nn.ReLU(),
+                             nn.Linear(256, 256), nn.ReLU(), nn.Linear(256, o))
+
+    obs, g, a = 29, 2, 8
+    actor, c1, c2 = mlp(obs + g, a), mlp(obs + g + a, 1), mlp(obs + g + a, 1)
+    ta, t1, t2 = mlp(obs + g, a), mlp(obs + g + a, 1), mlp(obs + g + a, 1)
+    opt_a = torch.optim.Adam(actor.parameters(), 1e-4)
+    opt_c = torch.optim.Adam(list(c1.parameters()) + list(c2.parameters()), 1e-3)
+    o, o2 = torch.randn(batch, obs), torch.randn(batch, obs)
+    gg, aa, r = torch.randn(batch, g), torch.rand(batch, a) * 60 - 30, -torch.ones(batch, 1)
+
+    def q(c, o, g, a):
+        d = c(torch.cat([o, g, a / 30], -1))
+        return -(1 - torch.exp(d * torch.log(torch.tensor(0.99)))) / 0.01
+
+    def step(i):
+        for c in (c1, c2):  # released: critic_loss is computed once per critic
+            with torch.no_grad():
+                na = 30 * torch.tanh(ta(torch.cat([o2, gg], -1)))
+                na = na + 0.05 * torch.randn_like(na)
+                y = (r + 0.99 * torch.min(q(t1, o2, gg, na), q(t2, o2, gg, na))).clamp(-80, 0)
+            loss = ((q(c1, o, gg, aa) - y) ** 2).mean() + ((q(c2, o, gg, aa) - y) ** 2).mean()
+            opt_c.zero_grad()
+            loss.backward()
+            opt_c.step()
+        if i % 2 == 0:
+            pa = 30 * torch.tanh(actor(torch.cat([o, gg], -1)))
+            al = -q(c1, o, gg, pa).mean() + 0.01 * ((pa / 30) ** 2).mean()
+            opt_a.zero_grad()
+            al.backward()
+            opt_a.step()
+        if i % 10 == 0:
+            with torch.no_grad():
+                for t, s in ((ta, actor), (t1, c1), (t2, c2)):
+                    for pt, ps in zip(t.parameters(), s.parameters(), strict=True):
+                        pt.mul_(0.995).add_(0.005 * ps)
+
+    step(0)
+    t0 = time.perf_counter()
+    for i in range(steps):
+        step(i)
+    return steps / (time.perf_counter() - t0)
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--seeds", nargs="+", type=int, default=[1, 8])
+    ap.add_argument("--batch", type=int, default=1024)
+    ap.add_argument("--inner", type=int, default=20, help="updates per timed call (scan)")
+    ap.add_argument("--torch", action="store_true")
+    ap.add_argument("--precision", default="default", choices=["default", "highest"])
+    ap.add_argument("--out", default=None)
+    a = ap.parse_args()
+    env = envs.make("antmaze-u")
+    agent = make_agent(AgentConfig(), env)
+    peak = matmul_rate(jnp.float32)
+    rows = []
+    with jax.default_matmul_precision(a.precision if a.precision != "default" else None):
+        for s in a.seeds:
+            keys = jax.random.split(jax.random.key(0), s)
+            states = jax.vmap(agent.init)(keys)
+            batches = jax.vmap(lambda k: fake_batch(k, a.batch, env))(keys)
+
+            def many(st, b, k):
+                def body(st, kk):
+                    return agent.update(st, b, kk)[0], None
+
+                return jax.lax.scan(body, st, jax.random.split(k, a.inner))[0]
+
+            fn = jax.jit(jax.vmap(many))
+            first, run, _ = timed(fn, states, batches, keys, repeats=3)
+            one = jax.jit(jax.vmap(agent.update)).lower(states, batches, keys).compile()
+            cost = one.cost_analysis()
+            cost = cost[0] if isinstance(cost, list) else cost
+            flops = float(cost.get("flops", float("nan"))) / s
+            ups = a.inner / run
+            rows.append(row("agent_update", seeds=s, batch=a.batch, precision=a.precision,
+                            jit_s=round(first - run, 2), updates_per_s=round(ups, 1),
+                            seed_updates_per_s=round(ups * s, 1),
+                            flops_per_update=flops,
+                            achieved_tflops=round(flops * s * ups / 1e12, 3),
+                            matmul_tflops_f32=round(peak / 1e12, 2),
+                            fraction_of_matmul=round(flops * s * ups / peak, 3)))
+            emit(rows[-1:], a.out)
+    if a.torch:
+        import torch
+
+        r = torch_update_rate(a.batch)
+        jax_1 = next(r_["updates_per_s"] for r_ in rows if r_["seeds"] == 1)
+        rows.append(row("agent_update_torch_released", seeds=1, batch=a.batch,
+                        torch=torch.__version__, threads=torch.get_num_threads(),
+                        updates_per_s=round(r, 2), jax_over_torch=round(jax_1 / r, 2)))
+        emit(rows[-1:], a.out)
+
+
+if __name__ == "__main__":
+    main()

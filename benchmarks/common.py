@@ -1,0 +1,70 @@
+"""Shared helpers for benchmark rows: device, versions, commit; timing with compile apart."""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import subprocess
+import time
+
+import jax
+
+
+def versions() -> dict:
+    out = {"jax": jax.__version__, "python": platform.python_version()}
+    for mod in ("mujoco", "flax", "optax"):
+        try:
+            out[mod] = __import__(mod).__version__
+        except Exception:  # noqa: BLE001 - optional in some rows
+            pass
+    return out
+
+
+def git_sha() -> str:
+    sha = os.environ.get("BEAG_GIT_SHA")
+    if sha:
+        return sha
+    try:
+        return subprocess.check_output(["git", "rev-parse", "--short", "HEAD"],
+                                       stderr=subprocess.DEVNULL).decode().strip()
+    except Exception:  # noqa: BLE001
+        return "unknown"
+
+
+def device_kind() -> str:
+    d = jax.devices()[0]
+    if d.platform == "cpu":
+        return f"cpu ({os.cpu_count()} cores, {platform.processor() or platform.machine()})"
+    return d.device_kind
+
+
+def row(name: str, **fields) -> dict:
+    r = {"name": name, "device_kind": device_kind(), "num_devices": jax.device_count(),
+         **versions(), "git_sha": git_sha(), "time": time.strftime("%Y-%m-%dT%H:%M:%S")}
+    r.update(fields)
+    return r
+
+
+def timed(fn, *args, repeats: int = 3):
+    """(compile+first-run seconds, median run seconds, output)."""
+    t0 = time.perf_counter()
+    out = jax.block_until_ready(fn(*args))
+    first = time.perf_counter() - t0
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        out = jax.block_until_ready(fn(*args))
+        times.append(time.perf_counter() - t0)
+    times.sort()
+    return first, times[len(times) // 2], out
+
+
+def emit(rows: list[dict], path: str | None):
+    for r in rows:
+        print(json.dumps(r), flush=True)
+    if path:
+        os.makedirs(os.path.dirname(path) or ".", exist_ok=True)
+        with open(path, "a") as f:
+            for r in rows:
+                f.write(json.dumps(r) + "\n")

@@ -1,0 +1,200 @@
+"""Environment contracts, layouts as data, the point maze, and MJX fidelity (ant, reacher)."""
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+import pytest
+
+import envs
+from envs.layouts import LAYOUTS
+
+ALL = envs.list_envs()
+
+
+def test_registry_lists_every_env_and_rejects_unknown_names():
+    for name in ("antmaze-u", "antmaze-u-easy", "antmaze-u-moderate", "antmaze-bottleneck",
+                 "antmaze-s", "antmaze-pi", "antmaze-complex", "antmaze-complex-single",
+                 "reacher3d-wall", "point-maze-u"):
+        assert name in ALL
+    with pytest.raises(ValueError, match="valid names: .*antmaze-u"):
+        envs.make("antmaze-x")
+    with pytest.raises(ValueError, match="bad override"):
+        envs.make("point-maze-u", speeed=2.0)
+    with pytest.raises(ValueError, match="goal_setting"):
+        envs.make("point-maze-u", goal_setting="sometimes")
+
+
+@pytest.mark.parametrize("name,lo,hi", [
+    ("u", (-4, -4), (20, 20)), ("s", (-4, -4), (36, 36)), ("pi", (-12, -4), (28, 36)),
+    ("complex", (-4, -4), (52, 52)), ("bottleneck", (-4, -4), (20, 20)),
+])
+def test_layout_bounds_match_reference(name, lo, hi):
+    lay = LAYOUTS[name]
+    assert lay.goal_low == lo and lay.goal_high == hi
+
+
+def test_free_space_matches_hand_checked_points():
+    u = LAYOUTS["u"]
+    pts = np.array([[0, 0], [0, 16], [16, 8], [4, 8], [-6, 0], [21, 0]], np.float32)
+    np.testing.assert_array_equal(u.free_space(pts), [True, True, True, False, False, False])
+    b = LAYOUTS["bottleneck"]
+    pts = np.array([[16, 8], [13, 8], [19, 8], [16, 4]], np.float32)
+    np.testing.assert_array_equal(b.free_space(pts), [True, False, False, True])
+    # The released pi-maze sampler missed the wall cell at (8, 24); ours has it.
+    assert not LAYOUTS["pi"].free_space(np.array([[8.0, 24.0]]))[0]
+    assert LAYOUTS["pi"].free_space(np.array([[16.0, 0.0]]))[0]
+
+
+@pytest.mark.parametrize("layout", sorted(LAYOUTS))
+def test_random_goals_always_lie_in_free_space(layout, key):
+    env = envs.make("point-maze-u")  # goal sampler is shared by every GoalEnv
+    env.layout = LAYOUTS[layout]
+    env.goal_low = np.asarray(env.layout.goal_low, np.float32)
+    env.goal_high = np.asarray(env.layout.goal_high, np.float32)
+    goals = jax.jit(jax.vmap(env.sample_goal))(jax.random.split(key, 4000))
+    assert bool(jnp.all(env.free_space(goals)))
+    assert float(jnp.std(goals[:, 0])) > 3.0  # spread over the maze, not a fallback point
+
+
+def test_eval_goals_and_starts_match_reference():
+    expect = {"antmaze-u": [(0, 16)], "antmaze-bottleneck": [(0, 16)], "antmaze-s": [(32, 32)],
+              "antmaze-pi": [(16, 0)], "antmaze-u-easy": [(16, 0)],
+              "antmaze-u-moderate": [(16, 16)],
+              "antmaze-complex": [(40, 8), (16, 48), (40, 48), (16, 32)]}
+    from envs.ant_maze import ANT_MAZES
+
+    for name, goals in expect.items():
+        layout = {"antmaze-u-easy": "u", "antmaze-u-moderate": "u"}.get(
+            name, name.removeprefix("antmaze-"))
+        registered = envs._REGISTRY[name].keywords.get("eval_goals", ANT_MAZES[layout])
+        np.testing.assert_allclose(registered, goals)
+        assert LAYOUTS[layout].start == (0.0, 0.0)
+
+
+def test_point_maze_contract_and_walls(key):
+    env = envs.make("point-maze-u", goal_setting="random")
+    reset = jax.jit(jax.vmap(env.reset))
+    step = jax.jit(jax.vmap(env.step))
+    s = reset(jax.random.split(key, 256))
+    assert s.obs.shape == (256, env.observation_size) and s.obs.dtype == jnp.float32
+    assert s.info["goal"].shape == (256, 2)
+    np.testing.assert_array_equal(env.achieved_goal(s.obs), s.info["achieved_goal"])
+    # Random and wall-seeking actions never take the point into a wall.
+    for t in range(300):
+        k = jax.random.fold_in(key, t)
+        toward_wall = jnp.broadcast_to(jnp.array([0.0, 1.0]), (256, 2))
+        a = jnp.where(t % 3 == 0, toward_wall, jax.random.uniform(k, (256, 2), minval=-1,
+                                                                  maxval=1))
+        s = step(s, a)
+        assert bool(jnp.all(env.free_space(s.info["achieved_goal"])))
+    assert bool(jnp.all(jnp.isfinite(s.obs)))
+    assert int(s.info["steps"][0]) == 300 and float(s.done[0]) == 1.0
+    again = reset(jax.random.split(key, 256))  # deterministic for a key
+    np.testing.assert_array_equal(again.obs, reset(jax.random.split(key, 256)).obs)
+
+
+def test_reward_is_eq1():
+    env = envs.make("point-maze-u")
+    s = env.reset_with_goal(jax.random.key(0), jnp.array([0.3, 0.0]))
+    s = env.step(s, jnp.zeros(2))
+    d = float(jnp.linalg.norm(s.info["achieved_goal"] - s.info["goal"]))
+    assert float(s.reward) == (0.0 if d <= 0.5 else -1.0)
+
+
+def test_reacher_forward_kinematics_matches_mujoco():
+    from envs.reacher import REACHER_XML, end_effector
+
+    m = mujoco.MjModel.from_xml_string(REACHER_XML)
+    d = mujoco.MjData(m)
+    rng = np.random.default_rng(0)
+    site = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "ee")
+    for _ in range(20):
+        q = rng.uniform(-1.5, 1.5, 7)
+        d.qpos[:7] = q
+        mujoco.mj_kinematics(m, d)
+        np.testing.assert_allclose(end_effector(jnp.asarray(q, jnp.float32)), d.site_xpos[site],
+                                   atol=1e-5)
+    np.testing.assert_allclose(end_effector(jnp.zeros(7)), [0.98928, -0.188, 0.0], atol=1e-5)
+
+
+def test_ant_model_matches_reference():
+    from envs.ant_maze import AntMaze
+
+    env = AntMaze("u")
+    m = env.mj_model
+    assert m.opt.timestep == 0.02 and m.opt.integrator == mujoco.mjtIntegrator.mjINT_RK4
+    assert m.nu == 8 and np.all(m.actuator_ctrlrange == [-30, 30]) and np.all(m.actuator_gear[:, 0] == 1)
+    np.testing.assert_allclose(m.qpos0[:3], [0, 0, 0.75])
+    assert np.all(m.qpos0[7:] == 0)
+    assert env.observation_size == 29 and env.frame_skip == 5
+    # The numeric MJX reads comes first in <custom> (mjx_notes trap 2), and is what we set.
+    assert env.collision_summary()["max_geom_pairs_read"] == 8
+
+
+def _c_mujoco_rollout(xml, qpos, qvel, actions, frame_skip, iterations=None):
+    m = mujoco.MjModel.from_xml_string(xml)
+    if iterations is not None:
+        m.opt.iterations = iterations
+    d = mujoco.MjData(m)
+    d.qpos[:], d.qvel[:] = qpos, qvel
+    out = []
+    for a in actions:
+        d.ctrl[:] = a
+        for _ in range(frame_skip):
+            mujoco.mj_step(m, d)
+        out.append(d.qpos.copy())
+    return np.array(out)
+
+
+@pytest.mark.slow
+def test_mjx_ant_agrees_with_c_mujoco_short_horizon():
+    from envs.ant_maze import AntMaze
+
+    env = AntMaze("u")
+    s = env.reset_with_goal(jax.random.key(3), jnp.array([0.0, 16.0]))
+    rng = np.random.default_rng(0)
+    actions = rng.uniform(-30, 30, (10, 8)).astype(np.float32)
+    step = jax.jit(env.step)
+    mjx_q = []
+    for a in actions:
+        s = step(s, jnp.asarray(a))
+        mjx_q.append(np.asarray(s.pipeline_state.qpos))
+    q0 = np.asarray(env.reset_with_goal(jax.random.key(3), jnp.zeros(2)).pipeline_state.qpos)
+    v0 = np.asarray(env.reset_with_goal(jax.random.key(3), jnp.zeros(2)).pipeline_state.qvel)
+    ref = _c_mujoco_rollout(env.xml, q0, v0, actions, 5)
+    # Released fidelity: C MuJoCo's default 100 solver iterations vs our 4.
+    ref100 = _c_mujoco_rollout(env.xml, q0, v0, actions, 5, iterations=100)
+    np.testing.assert_allclose(np.array(mjx_q)[:, :3], ref[:, :3], atol=0.05)
+    np.testing.assert_allclose(ref[:, :3], ref100[:, :3], atol=0.05)
+
+
+@pytest.mark.slow
+def test_ant_torso_never_enters_a_wall(key):
+    from envs.ant_maze import AntMaze
+
+    env = AntMaze("u")
+    b = 16
+    s = jax.vmap(env.reset)(jax.random.split(key, b))
+    # Shoot the ant at the walls: a torso velocity of 6 units/s in 16 directions.
+    ang = jnp.linspace(0, 2 * np.pi, b, endpoint=False)
+    qvel = s.pipeline_state.qvel.at[:, 0].set(6 * jnp.cos(ang)).at[:, 1].set(6 * jnp.sin(ang))
+    s = s.replace(pipeline_state=s.pipeline_state.replace(qvel=qvel))
+
+    def roll(s, k):
+        a = jax.random.uniform(k, (b, 8), minval=-30, maxval=30)
+        s = jax.vmap(env.step)(s, a)
+        return s, s.info["achieved_goal"]
+
+    roll = jax.jit(lambda s, k: jax.lax.scan(roll, s, jax.random.split(k, 40)))
+    xy = []
+    for i in range(5):
+        s, traj = roll(s, jax.random.fold_in(key, i))
+        xy.append(np.asarray(traj))
+    xy = np.concatenate(xy).reshape(-1, 2)
+    assert np.all(np.isfinite(xy))
+    w = LAYOUTS["u"].walls_array
+    inside = ((xy[:, None, 0] > w[:, 0] + 0.05) & (xy[:, None, 0] < w[:, 1] - 0.05)
+              & (xy[:, None, 1] > w[:, 2] + 0.05) & (xy[:, None, 1] < w[:, 3] - 0.05))
+    assert not inside.any()
+    assert np.abs(xy).max() > 4.0  # they did travel far enough to meet walls
