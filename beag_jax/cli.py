@@ -33,6 +33,8 @@ class TrainArgs:
     max_epochs: int | None = None
     """Stop after this many epochs in this invocation (resume later)."""
     checkpoint_every: int = 5
+    time_budget_s: float | None = None
+    """Stop (checkpointed, resumable) after the epoch that passes this many seconds."""
     config: TrainConfig = dataclasses.field(default_factory=TrainConfig)
     """Every training field (defaults come from --env and --preset)."""
 
@@ -71,7 +73,8 @@ def _train(argv):
         raise SystemExit(f"--seeds {args.seeds}: must be >= 1")
     try:
         res = train_run(cfg, args.out, args.seeds, args.base_seed, max_epochs=args.max_epochs,
-                        checkpoint_every=args.checkpoint_every)
+                        checkpoint_every=args.checkpoint_every,
+                        time_budget_s=args.time_budget_s)
     except ValueError as e:
         raise SystemExit(f"error: {e}") from None
     _report(res)

@@ -102,9 +102,12 @@ def train_run(
     graph_every: int = 1,
     progress: bool = True,
     on_epoch=None,
+    time_budget_s: float | None = None,
 ) -> RunResult:
     """Train `seeds` seeds of `cfg` into `run_dir` (created); `resume` continues from its last
-    checkpoint. `max_epochs` stops early (the config's epoch count stays the target)."""
+    checkpoint. `max_epochs` stops early (the config's epoch count stays the target), and so
+    does `time_budget_s` (wall-clock seconds, checked after each epoch; the last epoch is
+    checkpointed, so `--resume` continues it)."""
     seed_list = list(range(seeds)) if isinstance(seeds, int) else list(seeds)
     if not seed_list:
         raise ValueError(f"seeds={seeds}; must be >= 1")
@@ -157,11 +160,13 @@ def train_run(
         if ep == start_epoch:
             compile_s = dt
         epochs_done = ep + 1
+        out_of_time = time_budget_s is not None and time.time() - t0 > time_budget_s
         rows = writer.write_epoch(epochs_done, metrics, seed_list)
         if graph_every and (epochs_done % graph_every == 0 or epochs_done == last):
             save_graph_snapshot(run_dir, state, epochs_done)
         nonfinite = float(np.max(metrics.get("train/nonfinite", np.zeros(1)))) > 0
-        if epochs_done % checkpoint_every == 0 or epochs_done == last or nonfinite:
+        if (epochs_done % checkpoint_every == 0 or epochs_done == last or nonfinite
+                or out_of_time):
             checkpoint.save(mgr, epochs_done, state)
         if bar is not None:
             sps = trainer.steps_per_epoch * len(seed_list) / max(dt, 1e-9)
@@ -176,8 +181,19 @@ def train_run(
                   f"checkpoint kept in {run_dir}")
             stopped = True
             break
+        if out_of_time:
+            print(f"stopping: time budget of {time_budget_s:.0f}s used after epoch {epochs_done}")
+            break
     if bar is not None:
         bar.close()
     writer.close()
     mgr.close()
-    return RunResult(run_dir, writer.rows, epochs_done, stopped, time.time() - t0, compile_s)
+    result = RunResult(run_dir, writer.rows, epochs_done, stopped, time.time() - t0, compile_s)
+    info = {"device": jax.devices()[0].device_kind, "platform": jax.devices()[0].platform,
+            "num_devices": jax.device_count(), "jax": jax.__version__,
+            "wall_s": round(result.wall_s, 1), "first_epoch_s_incl_compile": round(compile_s, 1),
+            "epochs_done": epochs_done, "seeds": seed_list, "resumed": resume,
+            "stopped_on_nonfinite": stopped}
+    with open(os.path.join(run_dir, "run_info.json"), "w") as f:
+        json.dump(info, f, indent=2)
+    return result

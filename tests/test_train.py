@@ -1,0 +1,224 @@
+"""The trainer end to end on point-maze-u with tiny configs: contracts, vmap, determinism,
+config refusals, resume, checkpoint faults, a learning check and the CLI."""
+
+import dataclasses
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import jax
+import numpy as np
+import pytest
+
+import envs
+from beag_jax.agent import AgentConfig
+from beag_jax.buffer import BufferConfig
+from beag_jax.config import TrainConfig, get_preset
+from beag_jax.graph import GraphConfig
+from beag_jax.networks import NetworkConfig
+from beag_jax.run import seed_keys, train_run
+from beag_jax.train import make_train
+
+TINY_AGENT = AgentConfig(networks=NetworkConfig(hidden=(32, 32)), lr_actor=1e-3,
+                         target_update_every=1, polyak=0.95)
+
+
+def tiny(**kw) -> TrainConfig:
+    env = envs.make("point-maze-u")
+    cfg = get_preset("paper", "point-maze-u", env)
+    base = dict(num_envs=2, episode_length=40, tau_t=15, batch_size=32, warmup_episodes=2,
+                episodes_per_epoch=2, eval_episodes=2, total_env_steps=2 * 40 * 2 + 3 * 80,
+                updates_per_env_step=0.5, weight_refresh_steps=20, agent=TINY_AGENT,
+                graph=GraphConfig(max_nodes=64, delta0=4.0),
+                buffer=BufferConfig(capacity_episodes=16, her_max_offset=20))
+    base.update(kw)
+    return dataclasses.replace(cfg, **base)
+
+
+def _env(cfg):
+    return envs.make(cfg.env, max_episode_steps=cfg.horizon(envs.make(cfg.env)))
+
+
+@pytest.fixture(scope="module")
+def compiled():
+    cfg = tiny()
+    env = envs.make("point-maze-u", max_episode_steps=40)
+    tr = make_train(cfg, env)
+    return cfg, tr, jax.jit(jax.vmap(tr.init)), jax.jit(jax.vmap(tr.epoch))
+
+
+def test_epoch_contract_and_metrics(compiled):
+    cfg, tr, init, epoch = compiled
+    state = init(seed_keys(0, [0, 1]))
+    shapes = jax.tree.map(lambda x: (x.shape, x.dtype), state)
+    state, m = epoch(state)
+    assert jax.tree.map(lambda x: (x.shape, x.dtype), state) == shapes  # fixed shapes
+    for k in ("eval/success", "eval/success_strict", "train/success", "graph/nodes",
+              "graph/cut", "critic/loss_q1", "actor/loss", "train/nonfinite", "train/env_steps"):
+        assert m[k].shape == (2,), k
+        assert np.all(np.isfinite(np.asarray(m[k]))), k
+    warm = cfg.warmup_rounds * cfg.num_envs * 40
+    np.testing.assert_array_equal(m["train/env_steps"], warm + tr.steps_per_epoch)
+    assert int(m["graph/nodes"][0]) >= 36
+
+
+def test_vmap_over_seeds_equals_single_seed_and_is_deterministic(compiled):
+    _, tr, init, epoch = compiled
+    keys = seed_keys(0, [0, 1])
+    _, m2 = epoch(init(keys))
+    _, m1 = epoch(init(keys[1:]))
+    for k in ("eval/final_dist", "graph/nodes", "train/final_dist"):
+        np.testing.assert_allclose(m2[k][1], m1[k][0], rtol=1e-4, atol=1e-4)
+    _, again = epoch(init(keys))
+    for k in m2:
+        np.testing.assert_array_equal(m2[k], again[k])  # bitwise for a fixed key
+
+
+def test_evaluation_does_not_change_training_state(compiled):
+    _, tr, init, epoch = compiled
+    state = init(seed_keys(0, [0]))
+    state, _ = epoch(state)
+    host = lambda s: [np.asarray(jax.random.key_data(x) if jax.dtypes.issubdtype(  # noqa: E731
+        x.dtype, jax.dtypes.prng_key) else x) for x in jax.tree.leaves(s)]
+    before = host(state)
+    jax.jit(jax.vmap(tr.evaluate))(state)  # the state is not donated: it must not change
+    for a, b in zip(before, host(state), strict=True):
+        np.testing.assert_array_equal(a, b)
+
+
+@pytest.mark.parametrize("kw,field", [
+    ({"tau_t": 40}, "tau_t"),
+    ({"num_envs": 0}, "num_envs"),
+    ({"graph": GraphConfig(max_nodes=10)}, "max_nodes"),
+    ({"graph": GraphConfig(delta0=-1.0)}, "delta0"),
+    ({"edge_weights": "manhattan"}, "edge_weights"),
+    ({"env": "antmaze-q"}, "env"),
+    ({"buffer": BufferConfig(capacity_episodes=3)}, "capacity_episodes"),
+    ({"agent": AgentConfig(lr_critic=0.0)}, "lr_critic"),
+])
+def test_bad_configs_are_refused_before_compiling(kw, field):
+    cfg = tiny(**kw)
+    with pytest.raises(ValueError, match=field):
+        make_train(cfg, envs.make("point-maze-u", max_episode_steps=40))
+
+
+def test_unknown_preset():
+    with pytest.raises(ValueError, match="preset"):
+        get_preset("fastest", "point-maze-u", envs.make("point-maze-u"))
+
+
+def test_released_preset_builds_and_runs_one_epoch():
+    env = envs.make("point-maze-u", max_episode_steps=40)
+    rel = get_preset("released-code", "point-maze-u", env)
+    assert rel.graph.layout == "random" and rel.planner.flat_penalty == 1000.0
+    assert rel.tau_t == 39 and rel.edge_weights == "constant"
+    cfg = dataclasses.replace(rel, **{k: v for k, v in dataclasses.asdict(tiny()).items()
+                                      if k in ("num_envs", "episode_length", "batch_size",
+                                               "warmup_episodes", "episodes_per_epoch",
+                                               "eval_episodes", "weight_refresh_steps")},
+                              tau_t=15, agent=TINY_AGENT,
+                              graph=dataclasses.replace(rel.graph, max_nodes=900),
+                              buffer=BufferConfig(capacity_episodes=16))
+    tr = make_train(cfg, env)
+    state = jax.jit(jax.vmap(tr.init))(seed_keys(0, [0]))
+    assert int(state.graph.num_nodes[0]) == 800
+    _, m = jax.jit(jax.vmap(tr.epoch))(state)
+    assert np.isfinite(float(m["eval/final_dist"][0]))
+
+
+def test_resume_gives_the_same_metrics_as_an_uninterrupted_run(tmp_path):
+    cfg = tiny()
+    full = train_run(cfg, str(tmp_path / "full"), seeds=[0, 1], progress=False,
+                     checkpoint_every=1)
+    part = train_run(cfg, str(tmp_path / "part"), seeds=[0, 1], progress=False,
+                     checkpoint_every=1, max_epochs=1)
+    assert part.epochs_done == 1 < full.epochs_done
+    resumed = train_run(cfg, str(tmp_path / "part"), seeds=[0, 1], progress=False,
+                        checkpoint_every=1, resume=True)
+    assert resumed.epochs_done == full.epochs_done
+    a = sorted(full.rows, key=lambda r: (r["epoch"], r["seed"]))
+    b = sorted(resumed.rows, key=lambda r: (r["epoch"], r["seed"]))
+    assert len(a) == len(b)
+    for ra, rb in zip(a, b, strict=True):
+        for k in ra:
+            assert ra[k] == pytest.approx(rb[k], rel=1e-5, abs=1e-6), k
+    d = tmp_path / "full"
+    for f in ("config.json", "metrics.jsonl", "metrics.csv", "run_info.json"):
+        assert (d / f).exists(), f
+    assert len(list((d / "graphs").glob("epoch_*.npz"))) == full.epochs_done + 1
+
+
+_KILL_SCRIPT = r"""
+import sys, jax.numpy as jnp, numpy as np
+from beag_jax import checkpoint
+mgr = checkpoint.manager(sys.argv[1])
+checkpoint.save(mgr, 1, {"w": jnp.arange(10.0)})
+print("saved 1", flush=True)
+big = {"w": jnp.asarray(np.random.default_rng(0).random((1500, 1500, 40)), jnp.float32)}
+print("saving 2", flush=True)
+checkpoint.save(mgr, 2, big)
+print("saved 2", flush=True)
+"""
+
+
+def test_killed_checkpoint_write_leaves_the_last_good_one(tmp_path):
+    ckpt = tmp_path / "ckpt"
+    proc = subprocess.Popen([sys.executable, "-c", _KILL_SCRIPT, str(ckpt)],
+                            stdout=subprocess.PIPE, text=True, env={**os.environ})
+    for line in proc.stdout:
+        if line.startswith("saving 2"):
+            time.sleep(0.3)
+            proc.send_signal(signal.SIGKILL)
+            break
+    proc.wait()
+    from beag_jax import checkpoint
+
+    mgr = checkpoint.manager(str(ckpt))
+    state, step = checkpoint.restore(mgr, {"w": np.zeros(10, np.float32)})
+    assert step == 1
+    np.testing.assert_array_equal(state["w"], np.arange(10.0))
+
+
+def test_point_maze_goals_within_a_few_cells_are_learned(tmp_path):
+    """Issue 4's learning check: goals one or two cells from the start, success >= 0.9."""
+    env_kw = {"eval_goals": ((8.0, 0.0),)}
+    cfg = tiny(num_envs=4, episode_length=40, tau_t=30, batch_size=128, warmup_episodes=8,
+               episodes_per_epoch=8, eval_episodes=10, updates_per_env_step=1.0,
+               agent=AgentConfig(networks=NetworkConfig(hidden=(64, 64)), lr_actor=1e-3,
+                                 target_update_every=1, polyak=0.95),
+               buffer=BufferConfig(capacity_episodes=256, her_max_offset=40))
+    env = envs.make("point-maze-u", max_episode_steps=40, **env_kw)
+    tr = make_train(cfg, env)
+    init, epoch = jax.jit(jax.vmap(tr.init)), jax.jit(jax.vmap(tr.epoch))
+    state = init(seed_keys(0, [0]))
+    best = 0.0
+    for _ in range(25):
+        state, m = epoch(state)
+        best = max(best, float(m["eval/success"][0]))
+        if best >= 0.9:
+            break
+    assert best >= 0.9
+
+
+def test_cli_train_writes_config_metrics_and_plots(tmp_path):
+    out = tmp_path / "cli"
+    cmd = [sys.executable, "-m", "beag_jax.cli", "train", "--env", "point-maze-u",
+           "--out", str(out), "--seeds", "1", "--max-epochs", "1",
+           "--config.num-envs", "2", "--config.episode-length", "40", "--config.tau-t", "15",
+           "--config.batch-size", "32", "--config.warmup-episodes", "2",
+           "--config.episodes-per-epoch", "2", "--config.eval-episodes", "2",
+           "--config.graph.max-nodes", "64", "--config.buffer.capacity-episodes", "16",
+           "--config.agent.networks.hidden", "32", "32"]
+    res = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert "eval success" in res.stdout
+    for f in ("config.json", "metrics.csv", "success.png", "graph.png", "attempts.png"):
+        assert (out / f).exists(), f
+    meta = json.load(open(out / "config.json"))
+    assert meta["config"]["num_envs"] == 2
+    bad = subprocess.run([sys.executable, "-m", "beag_jax.cli", "train", "--env", "nope"],
+                         capture_output=True, text=True, timeout=120)
+    assert bad.returncode != 0 and "valid names" in (bad.stderr + bad.stdout)
