@@ -1,0 +1,16 @@
+"""beag-jax: BEAG (Breadth-First Exploration on Adaptive Grid, ICML 2024) in JAX/MJX."""
+
+from beag_jax import graph, planner
+from beag_jax.agent import AgentConfig, AgentState, make_agent
+from beag_jax.buffer import BufferConfig, BufferState
+from beag_jax.config import PRESETS, TrainConfig, get_preset, paper_preset, released_preset
+from beag_jax.graph import GraphConfig, GraphState, shortest_paths
+from beag_jax.planner import PlannerConfig
+from beag_jax.train import Trainer, TrainState, make_train
+
+__all__ = [
+    "PRESETS", "AgentConfig", "AgentState", "BufferConfig", "BufferState", "GraphConfig",
+    "GraphState", "PlannerConfig", "TrainConfig", "TrainState", "Trainer", "get_preset",
+    "graph", "make_agent", "make_train", "paper_preset", "planner", "released_preset",
+    "shortest_paths",
+]

@@ -15,6 +15,7 @@ import numpy as np
 from beag_jax.agent import AgentConfig
 from beag_jax.buffer import BufferConfig
 from beag_jax.graph import GraphConfig
+from beag_jax.networks import NetworkConfig
 from beag_jax.planner import PlannerConfig
 
 EDGE_WEIGHTS = ("critic", "euclidean", "constant")
@@ -165,6 +166,8 @@ def paper_preset(env_name: str, env) -> TrainConfig:
     t = env.max_episode_steps
     tau_t = min(200, t - 1) if env_name != "point-maze-u" else 30
     max_nodes = {2: 1024, 3: 2048}[k]
+    if env_name == "point-maze-u":
+        return _point_maze_preset(env, tau_t)
     return TrainConfig(
         env=env_name,
         tau_t=tau_t,
@@ -177,6 +180,19 @@ def paper_preset(env_name: str, env) -> TrainConfig:
             her_max_offset=100 if env_name.startswith("reacher") else 150,
         ),
         **_budget(env_name, env),
+    )
+
+
+def _point_maze_preset(env, tau_t: int) -> TrainConfig:
+    """The toy point maze: the paper's planner with a small, fast learner so that the README's
+    CPU run finishes in minutes (2 x 64 nets, faster targets, 4 envs, batch 256)."""
+    agent = AgentConfig(networks=NetworkConfig(hidden=(64, 64)), lr_actor=1e-3,
+                        target_update_every=1, polyak=0.95)
+    return TrainConfig(
+        env="point-maze-u", num_envs=4, batch_size=256, tau_t=tau_t, warmup_episodes=8,
+        episodes_per_epoch=8, total_env_steps=8 * 100 + 25 * 800,
+        graph=GraphConfig(max_nodes=256, delta0=4.0), planner=PlannerConfig(direct_radius=4.0),
+        agent=agent, buffer=BufferConfig(capacity_episodes=512, her_max_offset=100),
     )
 
 
