@@ -15,7 +15,7 @@ from beag_jax.config import PRESETS, TrainConfig, get_preset
 
 @dataclasses.dataclass
 class TrainArgs:
-    """Train BEAG: `beag train --env antmaze-u --seeds 8 --preset paper --steps 1000000 --out runs/u`."""
+    """Train BEAG, e.g. `beag train --env antmaze-u --seeds 8 --steps 1000000 --out runs/u`."""
 
     env: str = "point-maze-u"
     """Environment (see envs.list_envs())."""
@@ -41,7 +41,6 @@ class TrainArgs:
 
 def _train(argv):
     import envs
-
     from beag_jax.run import config_from_dict, train_run
 
     pre = argparse.ArgumentParser(add_help=False)
@@ -82,7 +81,7 @@ def _train(argv):
 
 def _report(res):
     from beag_jax.plots import plot_run
-    from beag_jax.run import make_env, config_from_dict
+    from beag_jax.run import config_from_dict, make_env
 
     last = [r for r in res.rows if r["epoch"] == res.epochs_done]
     succ = sum(r["eval/success"] for r in last) / max(len(last), 1)

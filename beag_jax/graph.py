@@ -132,7 +132,9 @@ def _linf(a: np.ndarray) -> np.ndarray:
     return np.max(np.abs(a), axis=-1)
 
 
-def _is_neighbour_offset(diff: np.ndarray, step: float, connectivity: str, tol: float) -> np.ndarray:
+def _is_neighbour_offset(
+    diff: np.ndarray, step: float, connectivity: str, tol: float
+) -> np.ndarray:
     """Lattice adjacency at interval `step`: ||diff||_inf = step (linf) or one axis only (axis)."""
     on_lattice = np.all(np.abs(np.round(diff / step) * step - diff) < tol, axis=-1)
     linf_ok = np.abs(_linf(diff) - step) < tol

@@ -17,7 +17,8 @@ class MetricsWriter:
         self.csv = os.path.join(run_dir, "metrics.csv")
         rows = read_rows(run_dir) if keep_through_epoch is not None else []
         # On resume, rows after the restored checkpoint are dropped: they will be recomputed.
-        rows = [r for r in rows if keep_through_epoch is not None and r["epoch"] <= keep_through_epoch]
+        if keep_through_epoch is not None:
+            rows = [r for r in rows if r["epoch"] <= keep_through_epoch]
         with open(self.jsonl, "w") as f:
             for r in rows:
                 f.write(json.dumps(r) + "\n")
@@ -50,7 +51,8 @@ class MetricsWriter:
         return new
 
     def _write_csv(self):
-        keys = sorted({k for r in self.rows for k in r}, key=lambda k: (k not in ("epoch", "seed"), k))
+        keys = sorted({k for r in self.rows for k in r},
+                      key=lambda k: (k not in ("epoch", "seed"), k))
         tmp = self.csv + ".tmp"
         with open(tmp, "w", newline="") as f:
             w = csv.DictWriter(f, fieldnames=keys)

@@ -43,7 +43,8 @@ def critic_loss(
     )
     y = batch.reward + gamma * jnp.min(next_q, axis=-1)
     y = jax.lax.stop_gradient(jnp.clip(y, -clip_return, 0.0))
-    q = q_from_distance(nets.critic_apply(critic_params, batch.obs, batch.goal, batch.action), gamma)
+    d = nets.critic_apply(critic_params, batch.obs, batch.goal, batch.action)
+    q = q_from_distance(d, gamma)
     per_critic = jnp.mean((q - y[:, None]) ** 2, axis=0)
     loss = jnp.sum(per_critic)
     return loss, {"critic/loss_q1": per_critic[0], "critic/loss_q2": per_critic[1],

@@ -112,6 +112,6 @@ def path_length(points: np.ndarray) -> float:
     return float(np.sum(np.linalg.norm(np.diff(points, axis=0), axis=-1)))
 
 
-def theorem_5_4_bound(l: float, delta0: float, k: int) -> float:
+def theorem_5_4_bound(length: float, delta0: float, k: int) -> float:
     """Theorem 5.4 (ii): a grid path is at most (ceil(l / delta0) + 1) * delta0 * sqrt(K) long."""
-    return (np.ceil(l / delta0) + 1) * delta0 * np.sqrt(k)
+    return (np.ceil(length / delta0) + 1) * delta0 * np.sqrt(k)

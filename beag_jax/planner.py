@@ -142,7 +142,6 @@ def make_find_path(
     cfg.validate()
 
     def find_path(gs: GraphState, start: jax.Array, goal: jax.Array, removed: jax.Array) -> Path:
-        n = gs.active.shape[0]
         p = cfg.max_path_len
         penalty = node_penalty(cfg, gs, removed)
         weights = effective_weights(cfg, gs, removed)

@@ -433,7 +433,8 @@ def make_train(cfg: TrainConfig, env) -> Trainer:
         ts = init(key)
         return jax.lax.scan(lambda s, _: epoch(s), ts, None, length=num_epochs)
 
-    return Trainer(init, epoch, train, evaluate, num_epochs, cfg.steps_per_epoch(env), cfg.warmup_steps(env))
+    return Trainer(init, epoch, train, evaluate, num_epochs, cfg.steps_per_epoch(env),
+                   cfg.warmup_steps(env))
 
 
 __all__ = ["TrainState", "Trainer", "Tracker", "make_train"]

@@ -75,9 +75,10 @@ def main():
             plain = AntMaze("u", integrator=a.integrator)
             plain.layout = plain.layout.__class__("none", (), plain.layout.goal_low,
                                                   plain.layout.goal_high)
-            from envs.ant_maze import ant_maze_xml
             import mujoco
             from mujoco import mjx
+
+            from envs.ant_maze import ant_maze_xml
 
             plain.xml = ant_maze_xml(np.zeros((0, 4)), max_geom_pairs=None,
                                      integrator=a.integrator)

@@ -59,7 +59,7 @@ def torch_update_rate(batch: int, steps: int = 20) -> float:
         return -(1 - torch.exp(d * torch.log(torch.tensor(0.99)))) / 0.01
 
     def step(i):
-        for c in (c1, c2):  # released: critic_loss is computed once per critic
+        for _ in (c1, c2):  # released: critic_loss is computed once per critic
             with torch.no_grad():
                 na = 30 * torch.tanh(ta(torch.cat([o2, gg], -1)))
                 na = na + 0.05 * torch.randn_like(na)

@@ -124,7 +124,8 @@ def test_ant_model_matches_reference():
     env = AntMaze("u")
     m = env.mj_model
     assert m.opt.timestep == 0.02 and m.opt.integrator == mujoco.mjtIntegrator.mjINT_RK4
-    assert m.nu == 8 and np.all(m.actuator_ctrlrange == [-30, 30]) and np.all(m.actuator_gear[:, 0] == 1)
+    assert m.nu == 8 and np.all(m.actuator_ctrlrange == [-30, 30])
+    assert np.all(m.actuator_gear[:, 0] == 1)
     np.testing.assert_allclose(m.qpos0[:3], [0, 0, 0.75])
     assert np.all(m.qpos0[7:] == 0)
     assert env.observation_size == 29 and env.frame_skip == 5
@@ -181,12 +182,12 @@ def test_ant_torso_never_enters_a_wall(key):
     qvel = s.pipeline_state.qvel.at[:, 0].set(6 * jnp.cos(ang)).at[:, 1].set(6 * jnp.sin(ang))
     s = s.replace(pipeline_state=s.pipeline_state.replace(qvel=qvel))
 
-    def roll(s, k):
+    def one_step(s, k):
         a = jax.random.uniform(k, (b, 8), minval=-30, maxval=30)
         s = jax.vmap(env.step)(s, a)
         return s, s.info["achieved_goal"]
 
-    roll = jax.jit(lambda s, k: jax.lax.scan(roll, s, jax.random.split(k, 40)))
+    roll = jax.jit(lambda s, k: jax.lax.scan(one_step, s, jax.random.split(k, 40)))
     xy = []
     for i in range(5):
         s, traj = roll(s, jax.random.fold_in(key, i))
