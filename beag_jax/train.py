@@ -166,11 +166,11 @@ def make_train(cfg: TrainConfig, env) -> Trainer:
         dist_fn = distance_fn_for(ts.agent, ts.graph, ts.node_obs)
         return P.make_find_path(cfg.planner, dist_fn)
 
-    def plan_where_needed(ts: TrainState, tracker: Tracker, env_state, graph_for_plan):
-        find_path = make_find_path(ts)
+    def replan_where_needed(find_path, graph, tracker: Tracker, env_state):
+        """New FindPath (Algorithm 5) for the envs flagged for replanning; the others keep
+        theirs. Returns the tracker and whether any new path needs a cut node."""
         new = jax.vmap(find_path, in_axes=(None, 0, 0, 0))(
-            graph_for_plan, env_state.info["achieved_goal"], env_state.info["goal"],
-            tracker.removed,
+            graph, env_state.info["achieved_goal"], env_state.info["goal"], tracker.removed,
         )
         rp = tracker.replan
         path = jax.tree.map(
@@ -195,7 +195,8 @@ def make_train(cfg: TrainConfig, env) -> Trainer:
                          -1)
         return target, node, on_node
 
-    def advance_tracker(tracker: Tracker, achieved, target, node, on_node):
+    def advance_tracker(tracker: Tracker, achieved, target, node, on_node,
+                        replan_on_goal: bool = True):
         """Reached / timed out (Algorithm 1). Returns tracker and per-env event flags."""
         hit = jnp.linalg.norm(achieved - target, axis=-1) <= reach
         timer = tracker.timer + 1
@@ -205,13 +206,13 @@ def make_train(cfg: TrainConfig, env) -> Trainer:
         index = tracker.index + reached.astype(jnp.int32)
         p_len = tracker.path.nodes.shape[-1]
         out_of_slots = (index >= tracker.path.length) & (tracker.path.length == p_len)
-        rows = jnp.arange(e)
+        rows = jnp.arange(tracker.index.shape[0])
         removed = tracker.removed.at[rows, jnp.where(timeout, node, n)].set(True, mode="drop")
         tracker = tracker.replace(
             index=index,
             timer=jnp.where(reached | timeout, 0, timer),
             removed=removed,
-            replan=timeout | reached_goal | out_of_slots,
+            replan=timeout | out_of_slots | (reached_goal if replan_on_goal else False),
         )
         return tracker, reached, timeout
 
@@ -232,7 +233,8 @@ def make_train(cfg: TrainConfig, env) -> Trainer:
         ts, env_state, tracker = carry
         key, key_act, key_learn = jax.random.split(ts.key, 3)
         ts = ts.replace(key=key)
-        tracker, needs_cut = plan_where_needed(ts, tracker, env_state, ts.graph)
+        tracker, needs_cut = replan_where_needed(make_find_path(ts), ts.graph, tracker,
+                                                 env_state)
         target, node, on_node = current_target(tracker)
         action = agent.act(ts.agent.actor, env_state.obs, target, key_act, True)
         next_state = jax.vmap(env.step)(env_state, action)
@@ -305,20 +307,13 @@ def make_train(cfg: TrainConfig, env) -> Trainer:
 
         def step(carry, _):
             env_state, tracker = carry
-            new = jax.vmap(find_path, in_axes=(None, 0, 0, 0))(
-                graph, env_state.info["achieved_goal"], env_state.info["goal"], tracker.removed)
-            rp = tracker.replan
-            path = jax.tree.map(
-                lambda a, b: jnp.where(rp.reshape(rp.shape + (1,) * (a.ndim - 1)), a, b),
-                new, tracker.path)
-            tracker = tracker.replace(path=path, index=jnp.where(rp, 0, tracker.index),
-                                      timer=jnp.where(rp, 0, tracker.timer),
-                                      replan=jnp.zeros_like(rp))
+            tracker, _ = replan_where_needed(find_path, graph, tracker, env_state)
             target, node, on_node = current_target(tracker)
             action = agent.act(ts.agent.actor, env_state.obs, target, None, False)
             env_state = jax.vmap(env.step)(env_state, action)
-            tracker, _, _ = _advance_eval(tracker, env_state.info["achieved_goal"], target, node,
-                                          on_node, num)
+            # As released, evaluation keeps chasing g once there (no replan on reaching it).
+            tracker, _, _ = advance_tracker(tracker, env_state.info["achieved_goal"], target,
+                                            node, on_node, replan_on_goal=False)
             return (env_state, tracker), None
 
         (env_state, _), _ = jax.lax.scan(step, (env_state, tracker), None, length=t_len)
@@ -328,19 +323,6 @@ def make_train(cfg: TrainConfig, env) -> Trainer:
             "eval/success_strict": jnp.mean(dist <= env.reward_threshold),
             "eval/final_dist": jnp.mean(dist),
         }
-
-    def _advance_eval(tracker, achieved, target, node, on_node, num):
-        hit = jnp.linalg.norm(achieved - target, axis=-1) <= reach
-        timer = tracker.timer + 1
-        reached = hit & on_node
-        timeout = ~hit & on_node & (timer > cfg.tau_t)
-        index = tracker.index + reached.astype(jnp.int32)
-        p_len = tracker.path.nodes.shape[-1]
-        out_of_slots = (index >= tracker.path.length) & (tracker.path.length == p_len)
-        removed = tracker.removed.at[jnp.arange(num), jnp.where(timeout, node, n)].set(
-            True, mode="drop")
-        return tracker.replace(index=index, timer=jnp.where(reached | timeout, 0, timer),
-                               removed=removed, replan=timeout | out_of_slots), reached, timeout
 
     # ---- warm-up and init ---------------------------------------------------------------------
     def warmup_episode(ts: TrainState, _):
