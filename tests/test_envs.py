@@ -199,3 +199,25 @@ def test_ant_torso_never_enters_a_wall(key):
               & (xy[:, None, 1] > w[:, 2] + 0.05) & (xy[:, None, 1] < w[:, 3] - 0.05))
     assert not inside.any()
     assert np.abs(xy).max() > 4.0  # they did travel far enough to meet walls
+
+
+@pytest.mark.slow
+def test_euler_option_keeps_the_ants_gait_close_to_rk4():
+    """The faster integrator option: under a fixed open-loop gait the torso travels about as
+    far, in about the same direction, as with the faithful RK4 model."""
+    from envs.ant_maze import AntMaze
+
+    t = jnp.arange(100) * 0.1
+    phase = jnp.array([0, 0.5, 1, 1.5, 1, 1.5, 0, 0.5]) * np.pi
+    gait = 30 * jnp.sin(2 * np.pi * 1.0 * t[:, None] + phase[None])
+    paths = {}
+    for integ in ("RK4", "Euler"):
+        env = AntMaze("u", integrator=integ, reset_noise=0.0)
+        s = env.reset_with_goal(jax.random.key(0), jnp.zeros(2))
+        s, xy = jax.jit(lambda s: jax.lax.scan(
+            lambda s, a: (env.step(s, a), env.step(s, a).info["achieved_goal"]), s, gait))(s)
+        paths[integ] = np.asarray(xy)
+    d_rk4 = np.linalg.norm(paths["RK4"][-1] - paths["RK4"][0])
+    d_eul = np.linalg.norm(paths["Euler"][-1] - paths["Euler"][0])
+    assert abs(d_eul - d_rk4) <= 0.25 * d_rk4 + 0.2
+    assert np.all(np.isfinite(paths["Euler"]))

@@ -222,3 +222,29 @@ def test_cli_train_writes_config_metrics_and_plots(tmp_path):
     bad = subprocess.run([sys.executable, "-m", "beag_jax.cli", "train", "--env", "nope"],
                          capture_output=True, text=True, timeout=120)
     assert bad.returncode != 0 and "valid names" in (bad.stderr + bad.stdout)
+
+
+_SHARD_SCRIPT = r"""
+import json, sys
+import jax
+from tests.test_train import tiny
+from beag_jax.run import train_run
+assert jax.device_count() == int(sys.argv[2]), jax.devices()
+res = train_run(tiny(), sys.argv[1], seeds=[0, 1], progress=False, max_epochs=1)
+print(json.dumps(res.rows))
+"""
+
+
+def test_seeds_sharded_over_forced_host_devices_equal_unsharded(tmp_path):
+    out = {}
+    for n in (1, 2):
+        env = {**os.environ, "XLA_FLAGS": f"--xla_force_host_platform_device_count={n}",
+               "JAX_PLATFORMS": "cpu"}
+        res = subprocess.run([sys.executable, "-c", _SHARD_SCRIPT, str(tmp_path / f"d{n}"),
+                              str(n)], capture_output=True, text=True, env=env, timeout=900,
+                             cwd=os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+        assert res.returncode == 0, res.stderr[-2000:]
+        out[n] = json.loads(res.stdout.strip().splitlines()[-1])
+    for a, b in zip(out[1], out[2], strict=True):
+        for k in a:
+            assert a[k] == pytest.approx(b[k], rel=1e-4, abs=1e-5), k
