@@ -214,8 +214,11 @@ def test_euler_option_keeps_the_ants_gait_close_to_rk4():
     for integ in ("RK4", "Euler"):
         env = AntMaze("u", integrator=integ, reset_noise=0.0)
         s = env.reset_with_goal(jax.random.key(0), jnp.zeros(2))
-        s, xy = jax.jit(lambda s: jax.lax.scan(
-            lambda s, a: (env.step(s, a), env.step(s, a).info["achieved_goal"]), s, gait))(s)
+        def one(s, a, env=env):
+            s = env.step(s, a)
+            return s, s.info["achieved_goal"]
+
+        s, xy = jax.jit(lambda s, one=one: jax.lax.scan(one, s, gait))(s)
         paths[integ] = np.asarray(xy)
     d_rk4 = np.linalg.norm(paths["RK4"][-1] - paths["RK4"][0])
     d_eul = np.linalg.norm(paths["Euler"][-1] - paths["Euler"][0])
