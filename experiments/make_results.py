@@ -72,6 +72,47 @@ def summarize(run_dir: str) -> str:
     return "\n".join(lines)
 
 
+def benchmark_tables() -> list[str]:
+    """Key benchmark rows (benchmarks/rows*.jsonl) as tables, card named per row."""
+    rows = []
+    for path in sorted(glob.glob(os.path.join(ROOT, "benchmarks", "rows*.jsonl"))):
+        rows += [json.loads(line) for line in open(path) if line.strip()]
+    if not rows:
+        return []
+    out = ["### Speed (from `benchmarks/rows*.jsonl`)", ""]
+
+    def table(title, name, cols):
+        sel = [r for r in rows if r["name"] == name]
+        if not sel:
+            return
+        out.extend([f"{title}", "", "| card | " + " | ".join(cols) + " |",
+                    "|---|" + "---|" * len(cols)])
+        for r in sel:
+            out.append(f"| {r['device_kind']} | " + " | ".join(str(r.get(c, "")) for c in cols)
+                       + " |")
+        out.append("")
+
+    table("Env steps/s (random actions, compile apart):", "env_step",
+          ["env", "integrator", "batch", "steps_per_s", "jit_s"])
+    table("C MuJoCo `rollout`, one thread, same model:", "env_step_c_mujoco_rollout",
+          ["env", "batch", "steps_per_s"])
+    table("Learner update (batch 1024, 3x256 nets):", "agent_update",
+          ["seeds", "precision", "updates_per_s", "seed_updates_per_s", "flops_per_update",
+           "fraction_of_matmul", "matmul_tflops_f32"])
+    table("Released-style PyTorch update on the same CPU:", "agent_update_torch_released",
+          ["threads", "updates_per_s", "jax_over_torch"])
+    for name, title in (("find_path", "FindPath alone (ms per batched call):"),
+                        ("find_path_with_weights_and_refine",
+                         "FindPath + critic-sized weight refresh + refinement (ms):"),
+                        ("find_path_networkx", "networkx shortest_path, same graph (ms):"),
+                        ("find_path_scipy_dijkstra", "scipy dijkstra, same graph (ms):")):
+        table(title, name, ["capacity", "nodes", "seeds", "run_ms"])
+    table("Training epoch end to end:", "train_epoch",
+          ["env", "seeds", "num_envs", "env_steps_per_s", "jit_s", "share_learner",
+           "share_physics", "share_planner_and_rest"])
+    return out
+
+
 def main():
     runs = sorted(d for d in glob.glob(os.path.join(ROOT, "results", "*"))
                   if os.path.exists(os.path.join(d, "run_info.json")))
@@ -85,6 +126,7 @@ def main():
         for png in sorted(glob.glob(os.path.join(oracle, "*.png"))):
             body.append(f"![{os.path.basename(png)}]({os.path.relpath(png, ROOT)})")
         body.append("")
+    body += benchmark_tables()
     readme = os.path.join(ROOT, "README.md")
     text = open(readme).read()
     new = re.sub(r"<!-- results:begin -->.*<!-- results:end -->",
