@@ -2,7 +2,8 @@
 
 Observation (4-D): position (x, y) and the last velocity. Action (2-D) in [-1, 1]: the velocity
 in units per step, scaled by `speed`. A move that would enter a wall (grown by `radius`) is
-resolved one axis at a time, so the point slides along walls and never enters one.
+resolved one axis at a time, going as far as it can (to 1/32 of the step), so the point slides
+along walls, comes up to their faces and never enters one.
 """
 
 from __future__ import annotations
@@ -78,10 +79,12 @@ class PointMaze(GoalEnv):
     def step(self, state, action):
         pos = state.pipeline_state
         vel = jnp.clip(action, -1.0, 1.0) * self.speed
-        ok = lambda p: self.free_space(p, margin=self.radius)  # noqa: E731
-        try_x = pos.at[0].add(vel[0])
-        pos = jnp.where(ok(try_x), try_x, pos)
-        try_y = pos.at[1].add(vel[1])
-        new_pos = jnp.where(ok(try_y), try_y, pos)
+        fractions = jnp.array([1.0, 0.5, 0.25, 0.125, 0.0625, 0.03125, 0.0])
+        new_pos = pos
+        for axis in (0, 1):
+            tries = jnp.broadcast_to(new_pos, (fractions.shape[0], 2))
+            tries = tries.at[:, axis].add(fractions * vel[axis])
+            ok = self.free_space(tries, margin=self.radius)
+            new_pos = tries[jnp.argmax(ok)]  # the longest free move; fraction 0 always is
         obs = jnp.concatenate([new_pos, new_pos - state.pipeline_state])
         return self._finish_step(state, new_pos, obs)
