@@ -33,6 +33,8 @@ class TrainArgs:
     max_epochs: int | None = None
     """Stop after this many epochs in this invocation (resume later)."""
     checkpoint_every: int = 5
+    no_checkpoints: bool = False
+    """Write no checkpoints (e.g. when the replay buffer is too large to save every run)."""
     time_budget_s: float | None = None
     """Stop (checkpointed, resumable) after the epoch that passes this many seconds."""
     config: TrainConfig = dataclasses.field(default_factory=TrainConfig)
@@ -73,7 +75,8 @@ def _train(argv):
     try:
         res = train_run(cfg, args.out, args.seeds, args.base_seed, max_epochs=args.max_epochs,
                         checkpoint_every=args.checkpoint_every,
-                        time_budget_s=args.time_budget_s)
+                        time_budget_s=args.time_budget_s,
+                        save_checkpoints=not args.no_checkpoints)
     except ValueError as e:
         raise SystemExit(f"error: {e}") from None
     _report(res)

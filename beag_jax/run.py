@@ -103,6 +103,7 @@ def train_run(
     progress: bool = True,
     on_epoch=None,
     time_budget_s: float | None = None,
+    save_checkpoints: bool = True,
 ) -> RunResult:
     """Train `seeds` seeds of `cfg` into `run_dir` (created); `resume` continues from its last
     checkpoint. `max_epochs` stops early (the config's epoch count stays the target), and so
@@ -165,8 +166,8 @@ def train_run(
         if graph_every and (epochs_done % graph_every == 0 or epochs_done == last):
             save_graph_snapshot(run_dir, state, epochs_done)
         nonfinite = float(np.max(metrics.get("train/nonfinite", np.zeros(1)))) > 0
-        if (epochs_done % checkpoint_every == 0 or epochs_done == last or nonfinite
-                or out_of_time):
+        if save_checkpoints and (epochs_done % checkpoint_every == 0 or epochs_done == last
+                                 or nonfinite or out_of_time):
             checkpoint.save(mgr, epochs_done, state)
         if bar is not None:
             sps = trainer.steps_per_epoch * len(seed_list) / max(dt, 1e-9)
