@@ -27,7 +27,7 @@ def success_curve(run_dir: str, key: str = "eval/success", out: str | None = Non
     mean, std = vals.mean(1), vals.std(1)
     fig, ax = plt.subplots(figsize=(5, 3.5))
     ax.plot(steps, mean, label=f"{key} (mean over {vals.shape[1]} seeds)")
-    ax.fill_between(steps, mean - std, mean + std, alpha=0.25)
+    ax.fill_between(steps, np.clip(mean - std, 0, 1), np.clip(mean + std, 0, 1), alpha=0.25)
     ax.set_xlabel("env steps per seed")
     ax.set_ylabel(key)
     ax.set_ylim(-0.05, 1.05)

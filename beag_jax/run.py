@@ -192,6 +192,7 @@ def train_run(
     result = RunResult(run_dir, writer.rows, epochs_done, stopped, time.time() - t0, compile_s)
     info = {"device": jax.devices()[0].device_kind, "platform": jax.devices()[0].platform,
             "num_devices": jax.device_count(), "jax": jax.__version__,
+            "cpu_count": os.cpu_count(),
             "wall_s": round(result.wall_s, 1), "first_epoch_s_incl_compile": round(compile_s, 1),
             "epochs_done": epochs_done, "seeds": seed_list, "resumed": resume,
             "stopped_on_nonfinite": stopped}
