@@ -165,14 +165,7 @@ def init_graph(
     else:
         if key is None:
             raise ValueError("layout='random' needs a PRNG key")
-        pts = np.asarray(
-            jax.random.uniform(
-                key, (cfg.num_random_nodes, k), minval=goal_low, maxval=goal_high
-            ),
-            np.float64,
-        )
-        dist = np.linalg.norm(pts[None] - pts[:, None], axis=-1)
-        adj = (dist <= cfg.random_edge_radius) & ~np.eye(len(pts), dtype=bool)
+        return init_random_graph(cfg, goal_low, goal_high, key)
     n0 = len(pts)
     degree = adj.sum(1)
     if degree.max(initial=0) > d:
@@ -200,6 +193,39 @@ def init_graph(
         neighbors=jnp.asarray(neighbors),
         base_weight=jnp.full((n, d), jnp.inf, jnp.float32),
         num_nodes=jnp.asarray(n0, jnp.int32),
+        num_refinements=jnp.zeros((), jnp.int32),
+        refine_refusals=jnp.zeros((), jnp.int32),
+        refine_requests=jnp.zeros((), jnp.int32),
+    )
+    return update_weights(gs, euclidean_distance)
+
+
+def init_random_graph(
+    cfg: GraphConfig, goal_low: np.ndarray, goal_high: np.ndarray, key: jax.Array
+) -> GraphState:
+    """`num_random_nodes` uniform nodes joined within `random_edge_radius` (the paper's
+    Figure 8d ablation, the released U-maze graph). Jittable: `key` may be traced. Each node
+    keeps its `max_degree` nearest admissible neighbours."""
+    cfg.validate(np.asarray(goal_low, float), np.asarray(goal_high, float))
+    n, d, m, k = cfg.max_nodes, cfg.max_degree, cfg.num_random_nodes, len(goal_low)
+    pts = jax.random.uniform(key, (m, k), minval=jnp.asarray(goal_low, jnp.float32),
+                             maxval=jnp.asarray(goal_high, jnp.float32))
+    dist = jnp.linalg.norm(pts[:, None] - pts[None], axis=-1)
+    score = jnp.where((dist <= cfg.random_edge_radius) & ~jnp.eye(m, dtype=bool), dist, jnp.inf)
+    order = jnp.argsort(score, axis=1)[:, :d]
+    ok = jnp.take_along_axis(score, order, 1) < jnp.inf
+    active = jnp.arange(n) < m
+    gs = GraphState(
+        pos=jnp.zeros((n, k), jnp.float32).at[:m].set(pts),
+        active=active,
+        interval=jnp.where(active, cfg.random_edge_radius, 0.0).astype(jnp.float32),
+        attempts=jnp.zeros(n, jnp.int32),
+        successes=jnp.zeros(n, jnp.int32),
+        cut=jnp.zeros(n, bool),
+        refine_count=jnp.zeros(n, jnp.int32),
+        neighbors=jnp.full((n, d), -1, jnp.int32).at[:m].set(jnp.where(ok, order, -1)),
+        base_weight=jnp.full((n, d), jnp.inf, jnp.float32),
+        num_nodes=jnp.asarray(m, jnp.int32),
         num_refinements=jnp.zeros((), jnp.int32),
         refine_refusals=jnp.zeros((), jnp.int32),
         refine_requests=jnp.zeros((), jnp.int32),

@@ -350,8 +350,10 @@ def make_train(cfg: TrainConfig, env) -> Trainer:
         key, key_agent, key_graph, key_ref = jax.random.split(key, 4)
         agent_state = agent.init(key_agent)
         buf = B.init_buffer(cfg.buffer, e, t_len, env.observation_size, k, env.action_size)
-        graph = G.init_graph(cfg.graph, lo, hi, jax.random.key(0)) if cfg.graph.layout == "grid" \
-            else _random_graph(key_graph)
+        if cfg.graph.layout == "grid":
+            graph = G.init_graph(cfg.graph, lo, hi)
+        else:  # the random node set (Figure 8d ablation) is drawn per seed, on device
+            graph = G.init_random_graph(cfg.graph, lo, hi, key_graph)
         ref = env.reset(key_ref).obs
         node_obs = _carry_obs_to(env, jnp.broadcast_to(ref, (n, ref.shape[-1])), graph.pos)
         ts = TrainState(
@@ -361,36 +363,6 @@ def make_train(cfg: TrainConfig, env) -> Trainer:
         )
         ts, _ = jax.lax.scan(warmup_episode, ts, None, length=cfg.warmup_rounds)
         return ts
-
-    def _random_graph(key):
-        # The random layout's node set is drawn per seed, on device.
-        pts = jax.random.uniform(key, (cfg.graph.num_random_nodes, k),
-                                 minval=jnp.asarray(lo, jnp.float32),
-                                 maxval=jnp.asarray(hi, jnp.float32))
-        return _random_graph_from(pts)
-
-    def _random_graph_from(pts):
-        m = pts.shape[0]
-        d = cfg.graph.max_degree
-        dist = jnp.linalg.norm(pts[:, None] - pts[None], axis=-1)
-        adj = (dist <= cfg.graph.random_edge_radius) & ~jnp.eye(m, dtype=bool)
-        # Keep the d nearest admissible neighbours (packed at the front).
-        score = jnp.where(adj, dist, jnp.inf)
-        order = jnp.argsort(score, axis=1)[:, :d]
-        ok = jnp.take_along_axis(score, order, 1) < jnp.inf
-        neighbors = jnp.full((n, d), -1, jnp.int32).at[:m].set(jnp.where(ok, order, -1))
-        pos = jnp.zeros((n, k), jnp.float32).at[:m].set(pts)
-        active = jnp.arange(n) < m
-        gs = G.GraphState(
-            pos=pos, active=active,
-            interval=jnp.where(active, cfg.graph.random_edge_radius, 0.0).astype(jnp.float32),
-            attempts=jnp.zeros(n, jnp.int32), successes=jnp.zeros(n, jnp.int32),
-            cut=jnp.zeros(n, bool), refine_count=jnp.zeros(n, jnp.int32), neighbors=neighbors,
-            base_weight=jnp.full((n, d), jnp.inf, jnp.float32),
-            num_nodes=jnp.asarray(m, jnp.int32), num_refinements=jnp.zeros((), jnp.int32),
-            refine_refusals=jnp.zeros((), jnp.int32), refine_requests=jnp.zeros((), jnp.int32),
-        )
-        return G.update_weights(gs, G.euclidean_distance)
 
     def epoch(ts: TrainState):
         ts, m = jax.lax.scan(train_episode, ts, None, length=cfg.rounds_per_epoch)
