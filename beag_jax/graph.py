@@ -182,17 +182,23 @@ def init_graph(
     active[:n0] = True
     interval = np.zeros(n, np.float32)
     interval[:n0] = cfg.delta0 if cfg.layout == "grid" else cfg.random_edge_radius
+    return _fresh_graph(pos, active, interval, neighbors, n0)
+
+
+def _fresh_graph(pos, active, interval, neighbors, num_nodes) -> GraphState:
+    """A graph with the given nodes and edges, every counter at 0, Euclidean weights."""
+    n, d = neighbors.shape
     gs = GraphState(
-        pos=jnp.asarray(pos),
+        pos=jnp.asarray(pos, jnp.float32),
         active=jnp.asarray(active),
-        interval=jnp.asarray(interval),
+        interval=jnp.asarray(interval, jnp.float32),
         attempts=jnp.zeros(n, jnp.int32),
         successes=jnp.zeros(n, jnp.int32),
         cut=jnp.zeros(n, bool),
         refine_count=jnp.zeros(n, jnp.int32),
-        neighbors=jnp.asarray(neighbors),
+        neighbors=jnp.asarray(neighbors, jnp.int32),
         base_weight=jnp.full((n, d), jnp.inf, jnp.float32),
-        num_nodes=jnp.asarray(n0, jnp.int32),
+        num_nodes=jnp.asarray(num_nodes, jnp.int32),
         num_refinements=jnp.zeros((), jnp.int32),
         refine_refusals=jnp.zeros((), jnp.int32),
         refine_requests=jnp.zeros((), jnp.int32),
@@ -215,22 +221,13 @@ def init_random_graph(
     order = jnp.argsort(score, axis=1)[:, :d]
     ok = jnp.take_along_axis(score, order, 1) < jnp.inf
     active = jnp.arange(n) < m
-    gs = GraphState(
+    return _fresh_graph(
         pos=jnp.zeros((n, k), jnp.float32).at[:m].set(pts),
         active=active,
-        interval=jnp.where(active, cfg.random_edge_radius, 0.0).astype(jnp.float32),
-        attempts=jnp.zeros(n, jnp.int32),
-        successes=jnp.zeros(n, jnp.int32),
-        cut=jnp.zeros(n, bool),
-        refine_count=jnp.zeros(n, jnp.int32),
+        interval=jnp.where(active, cfg.random_edge_radius, 0.0),
         neighbors=jnp.full((n, d), -1, jnp.int32).at[:m].set(jnp.where(ok, order, -1)),
-        base_weight=jnp.full((n, d), jnp.inf, jnp.float32),
-        num_nodes=jnp.asarray(m, jnp.int32),
-        num_refinements=jnp.zeros((), jnp.int32),
-        refine_refusals=jnp.zeros((), jnp.int32),
-        refine_requests=jnp.zeros((), jnp.int32),
+        num_nodes=m,
     )
-    return update_weights(gs, euclidean_distance)
 
 
 def update_weights(gs: GraphState, distance_fn: DistanceFn) -> GraphState:
