@@ -56,6 +56,9 @@ class TrainConfig:
     refine_trigger: str = "path"
     """'path': refine when no path avoids V_u (the paper); 'released': the released expand()
     (refine every failed node when no untried node borders a reached one)."""
+    max_replans_per_step: int = 16
+    """At most this many envs of a seed get a new FindPath in one vector step (timeouts before
+    envs sitting at g); every env plans at episode start. Bounds the planner's cost per step."""
     updates_per_env_step: float = 1.0
     """Gradient steps per env step (released: 1); per vector step: round(num_envs x this)."""
     batch_size: int = 1024
@@ -105,7 +108,7 @@ class TrainConfig:
         if self.goal_setting not in ("fixed", "random"):
             raise ValueError(f"goal_setting={self.goal_setting!r}; allowed: fixed, random")
         for name in ("num_envs", "total_env_steps", "episodes_per_epoch", "eval_episodes",
-                     "tau_t", "batch_size", "weight_refresh_steps"):
+                     "tau_t", "batch_size", "weight_refresh_steps", "max_replans_per_step"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name}={getattr(self, name)}; must be >= 1")
         if self.warmup_episodes < 1:

@@ -107,8 +107,9 @@ def train_run(
 ) -> RunResult:
     """Train `seeds` seeds of `cfg` into `run_dir` (created); `resume` continues from its last
     checkpoint. `max_epochs` stops early (the config's epoch count stays the target), and so
-    does `time_budget_s` (wall-clock seconds, checked after each epoch; the last epoch is
-    checkpointed, so `--resume` continues it)."""
+    does `time_budget_s` (wall-clock seconds from the start: no epoch is begun that the last
+    epoch's duration says would end past it; the last epoch is checkpointed, so `--resume`
+    continues it)."""
     seed_list = list(range(seeds)) if isinstance(seeds, int) else list(seeds)
     if not seed_list:
         raise ValueError(f"seeds={seeds}; must be >= 1")
@@ -161,7 +162,11 @@ def train_run(
         if ep == start_epoch:
             compile_s = dt
         epochs_done = ep + 1
-        out_of_time = time_budget_s is not None and time.time() - t0 > time_budget_s
+        # Stop when another epoch like this one would overrun the budget (the first epoch's
+        # time is mostly compilation, so it does not predict the next one).
+        next_epoch_s = dt if ep > start_epoch else 0.0
+        out_of_time = (time_budget_s is not None
+                       and time.time() - t0 + next_epoch_s > time_budget_s)
         rows = writer.write_epoch(epochs_done, metrics, seed_list)
         if graph_every and (epochs_done % graph_every == 0 or epochs_done == last):
             save_graph_snapshot(run_dir, state, epochs_done)

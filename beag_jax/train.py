@@ -10,9 +10,13 @@
 
 Callers `jax.jit(jax.vmap(...))` over seed keys; nothing leaves the device inside an epoch.
 
-Inside an episode the `num_envs` environments of a seed share one graph. Each vector step:
-1. envs flagged for replanning (episode start, timeout, reached g, path slots used up) get a
-   new FindPath (Algorithm 5) on the shared graph and their own per-episode removals H';
+Inside an episode the `num_envs` environments of a seed share one graph. Every env gets a
+FindPath at episode start. Each vector step:
+1. envs flagged for replanning (timeout or path slots used up first, then reached g) get a new
+   FindPath (Algorithm 5) on the shared graph and their own per-episode removals H'; at most
+   `max_replans_per_step` of them per step, so the planner's per-step cost does not grow with
+   `num_envs` (under `vmap`, "only when needed" would otherwise mean every env every step);
+   an env not served this step keeps its flag and its old target for one more step;
 2. each env chases its current waypoint (or g past the path) with the exploring actor;
 3. reached (within `reach_radius`) and timed-out (> tau_t steps) waypoints are summed into the
    graph's counters; cuts follow (Algorithms 1, 3); a timed-out node joins that env's H';
@@ -47,7 +51,7 @@ class Tracker:
     index: jax.Array  # (E,) int32, waypoint index p
     timer: jax.Array  # (E,) int32, chase time t_tr
     removed: jax.Array  # (E, N) bool, nodes removed for this episode (H')
-    replan: jax.Array  # (E,) bool, replan before acting
+    replan: jax.Array  # (E,) int32, replan priority before acting (0 = keep the path)
 
 
 @struct.dataclass
@@ -79,6 +83,39 @@ def _carry_obs_to(env, obs: jax.Array, u: jax.Array) -> jax.Array:
     if env.goal_is_obs_prefix:
         return obs.at[..., : u.shape[-1]].set(u)
     return obs
+
+
+def _splice(path: P.Path, new: P.Path, rows, take) -> P.Path:
+    def put(a, b):
+        take_b = take.reshape(take.shape + (1,) * (b.ndim - 1))
+        return a.at[rows].set(jnp.where(take_b, b, a[rows]))
+    return jax.tree.map(put, path, new)
+
+
+def replan_where_needed(find_path, graph, tracker: Tracker, env_state, cap: int | None = None):
+    """New FindPath (Algorithm 5) for the flagged envs, highest priority first, at most
+    `cap` of them (None = all envs); the others keep their paths and flags. Returns the
+    tracker and whether any new path needs a cut node."""
+    num = tracker.replan.shape[0]
+    cap = num if cap is None else min(cap, num)
+    score = tracker.replan
+    if cap == num:
+        rows = jnp.arange(num)
+    else:  # highest priority, then lowest env index (deterministic)
+        _, rows = jax.lax.top_k(score * (num + 1) + (num - jnp.arange(num)), cap)
+    take = score[rows] > 0
+    new = jax.vmap(find_path, in_axes=(None, 0, 0, 0))(
+        graph, env_state.info["achieved_goal"][rows], env_state.info["goal"][rows],
+        tracker.removed[rows],
+    )
+    tracker = tracker.replace(
+        path=_splice(tracker.path, new, rows, take),
+        index=tracker.index.at[rows].set(jnp.where(take, 0, tracker.index[rows])),
+        timer=tracker.timer.at[rows].set(jnp.where(take, 0, tracker.timer[rows])),
+        replan=tracker.replan.at[rows].set(jnp.where(take, 0, score[rows])),
+    )
+    needs_cut = jnp.any(take & (new.status == P.STATUS_NEEDS_CUT))
+    return tracker, needs_cut
 
 
 def make_train(cfg: TrainConfig, env) -> Trainer:
@@ -166,25 +203,7 @@ def make_train(cfg: TrainConfig, env) -> Trainer:
         dist_fn = distance_fn_for(ts.agent, ts.graph, ts.node_obs)
         return P.make_find_path(cfg.planner, dist_fn)
 
-    def replan_where_needed(find_path, graph, tracker: Tracker, env_state):
-        """New FindPath (Algorithm 5) for the envs flagged for replanning; the others keep
-        theirs. Returns the tracker and whether any new path needs a cut node."""
-        new = jax.vmap(find_path, in_axes=(None, 0, 0, 0))(
-            graph, env_state.info["achieved_goal"], env_state.info["goal"], tracker.removed,
-        )
-        rp = tracker.replan
-        path = jax.tree.map(
-            lambda a, b: jnp.where(rp.reshape(rp.shape + (1,) * (a.ndim - 1)), a, b),
-            new, tracker.path,
-        )
-        tracker = tracker.replace(
-            path=path,
-            index=jnp.where(rp, 0, tracker.index),
-            timer=jnp.where(rp, 0, tracker.timer),
-            replan=jnp.zeros_like(rp),
-        )
-        needs_cut = jnp.any(rp & (new.status == P.STATUS_NEEDS_CUT))
-        return tracker, needs_cut
+    replan_cap = cfg.max_replans_per_step
 
     def current_target(tracker: Tracker):
         p_len = tracker.path.nodes.shape[-1]
@@ -212,7 +231,8 @@ def make_train(cfg: TrainConfig, env) -> Trainer:
             index=index,
             timer=jnp.where(reached | timeout, 0, timer),
             removed=removed,
-            replan=timeout | out_of_slots | (reached_goal if replan_on_goal else False),
+            replan=jnp.maximum(tracker.replan, jnp.where(
+                timeout | out_of_slots, 2, (reached_goal & replan_on_goal).astype(jnp.int32))),
         )
         return tracker, reached, timeout
 
@@ -234,7 +254,7 @@ def make_train(cfg: TrainConfig, env) -> Trainer:
         key, key_act, key_learn = jax.random.split(ts.key, 3)
         ts = ts.replace(key=key)
         tracker, needs_cut = replan_where_needed(make_find_path(ts), ts.graph, tracker,
-                                                 env_state)
+                                                 env_state, replan_cap)
         target, node, on_node = current_target(tracker)
         action = agent.act(ts.agent.actor, env_state.obs, target, key_act, True)
         next_state = jax.vmap(env.step)(env_state, action)
@@ -265,14 +285,15 @@ def make_train(cfg: TrainConfig, env) -> Trainer:
             length=jnp.zeros(num, jnp.int32), cost=jnp.zeros(num), status=jnp.zeros(num, jnp.int32),
         )
         return Tracker(path=empty, index=jnp.zeros(num, jnp.int32), timer=jnp.zeros(num, jnp.int32),
-                       removed=jnp.zeros((num, n), bool), replan=jnp.ones(num, bool))
+                       removed=jnp.zeros((num, n), bool), replan=jnp.ones(num, jnp.int32))
 
     def train_episode(ts: TrainState, _):
         key, key_reset = jax.random.split(ts.key)
         env_state = reset_envs(key_reset, e, goal_setting_random)
         buf = B.add_first(ts.buffer, env_state.obs, env_state.info["achieved_goal"])
-        ts = ts.replace(key=key, buffer=buf)
-        tracker = fresh_tracker(e)
+        tracker, needs_cut = replan_where_needed(make_find_path(ts), ts.graph, fresh_tracker(e),
+                                                 env_state)
+        ts = ts.replace(key=key, buffer=buf, refine_pending=ts.refine_pending | needs_cut)
 
         def run_chunk(carry, c):
             ts, env_state, tracker = carry
@@ -301,13 +322,13 @@ def make_train(cfg: TrainConfig, env) -> Trainer:
         num = cfg.eval_episodes
         key = jax.random.fold_in(ts.key, 7)
         env_state = reset_envs(key, num, False)
-        tracker = fresh_tracker(num)
         find_path = make_find_path(ts)
         graph = ts.graph
+        tracker, _ = replan_where_needed(find_path, graph, fresh_tracker(num), env_state)
 
         def step(carry, _):
             env_state, tracker = carry
-            tracker, _ = replan_where_needed(find_path, graph, tracker, env_state)
+            tracker, _ = replan_where_needed(find_path, graph, tracker, env_state, replan_cap)
             target, node, on_node = current_target(tracker)
             action = agent.act(ts.agent.actor, env_state.obs, target, None, False)
             env_state = jax.vmap(env.step)(env_state, action)

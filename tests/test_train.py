@@ -248,3 +248,49 @@ def test_seeds_sharded_over_forced_host_devices_equal_unsharded(tmp_path):
     for a, b in zip(out[1], out[2], strict=True):
         for k in a:
             assert a[k] == pytest.approx(b[k], rel=1e-4, abs=1e-5), k
+
+
+def test_bounded_replanning_serves_highest_priority_first():
+    """replan_where_needed with a cap: timeouts (2) before envs at g (1), lower index first;
+    unserved envs keep their flags and paths; served ones get the new path and reset timers."""
+    import jax.numpy as jnp
+
+    from beag_jax import planner as P
+    from beag_jax.train import Tracker, replan_where_needed
+
+    e, p, k, n = 5, 3, 2, 4
+    old = P.Path(nodes=jnp.full((e, p), 7, jnp.int32), waypoints=jnp.zeros((e, p, k)),
+                 length=jnp.ones(e, jnp.int32), cost=jnp.zeros(e), status=jnp.zeros(e, jnp.int32))
+    tracker = Tracker(path=old, index=jnp.full(e, 1, jnp.int32), timer=jnp.full(e, 9, jnp.int32),
+                      removed=jnp.zeros((e, n), bool),
+                      replan=jnp.array([1, 0, 2, 1, 2], jnp.int32))
+
+    def find_path(graph, start, goal, removed):  # marks the env it served by its start x
+        i = start[0].astype(jnp.int32)
+        return P.Path(nodes=jnp.full(p, i, jnp.int32), waypoints=jnp.zeros((p, k)),
+                      length=jnp.int32(2), cost=jnp.float32(0.0),
+                      status=jnp.where(i == 4, P.STATUS_NEEDS_CUT, P.STATUS_CLEAN))
+
+    class S:  # an env state's info is all the planner reads
+        info = {"achieved_goal": jnp.stack([jnp.arange(e, dtype=jnp.float32)] * k, 1),
+                "goal": jnp.zeros((e, k))}
+
+    out, needs_cut = replan_where_needed(find_path, None, tracker, S, cap=3)
+    np.testing.assert_array_equal(out.replan, [0, 0, 0, 1, 0])  # env 3 (at g) waits
+    np.testing.assert_array_equal(out.path.nodes[:, 0], [0, 7, 2, 7, 4])
+    np.testing.assert_array_equal(out.timer, [0, 9, 0, 9, 0])
+    np.testing.assert_array_equal(out.index, [0, 1, 0, 1, 0])
+    assert bool(needs_cut)
+    full, _ = replan_where_needed(find_path, None, tracker, S)
+    np.testing.assert_array_equal(full.replan, 0)
+    np.testing.assert_array_equal(full.path.nodes[:, 0], [0, 7, 2, 3, 4])
+
+
+def test_capped_replanning_trains(compiled):
+    """A cap below num_envs compiles, keeps shapes and gives finite metrics."""
+    cfg = tiny(num_envs=4, episodes_per_epoch=4, max_replans_per_step=1)
+    tr = make_train(cfg, _env(cfg))
+    state = jax.jit(jax.vmap(tr.init))(seed_keys(0, [0]))
+    _, m = jax.jit(jax.vmap(tr.epoch))(state)
+    assert np.isfinite(np.asarray(m["eval/final_dist"])).all()
+    assert int(m["train/waypoints_reached"][0]) + int(m["train/waypoint_timeouts"][0]) > 0
