@@ -8,10 +8,13 @@ PRNG keys are stored as raw key data and re-wrapped on restore.
 from __future__ import annotations
 
 import os
+import shutil
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 import orbax.checkpoint as ocp
+from flax import serialization
 
 
 def _to_saveable(state):
@@ -25,26 +28,77 @@ def _is_key(x) -> bool:
     return hasattr(x, "dtype") and jnp.issubdtype(x.dtype, jax.dtypes.prng_key)
 
 
-def manager(directory: str, max_to_keep: int = 2) -> ocp.CheckpointManager:
+class LocalCheckpoints:
+    """One process's own checkpoints in a multi-process sweep (beag_jax.distributed).
+
+    Orbax writes numpy leaves from process 0 only and refuses arrays that live on one
+    process's devices, so each process of a sweep writes `STEP/state.npz` itself: into a
+    temporary folder, renamed when complete (a process killed mid-save leaves the previous
+    step as the latest usable one, as with orbax)."""
+
+    def __init__(self, directory: str, max_to_keep: int = 2):
+        self.directory = os.path.abspath(directory)
+        self.max_to_keep = max_to_keep
+        os.makedirs(self.directory, exist_ok=True)
+
+    def all_steps(self) -> list[int]:
+        return sorted(int(d) for d in os.listdir(self.directory) if d.isdigit())
+
+    def latest_step(self) -> int | None:
+        steps = self.all_steps()
+        return steps[-1] if steps else None
+
+    def save(self, step: int, state) -> None:
+        leaves, _ = jax.tree_util.tree_flatten_with_path(jax.device_get(state))
+        tmp = os.path.join(self.directory, f"{step}.tmp-{os.getpid()}")
+        os.makedirs(tmp, exist_ok=True)
+        np.savez(os.path.join(tmp, "state.npz"),
+                 **{jax.tree_util.keystr(k): np.asarray(v) for k, v in leaves})
+        os.replace(tmp, os.path.join(self.directory, str(step)))
+        for old in self.all_steps()[:-self.max_to_keep]:
+            shutil.rmtree(os.path.join(self.directory, str(old)), ignore_errors=True)
+
+    def restore(self, step: int, template):
+        with np.load(os.path.join(self.directory, str(step), "state.npz")) as data:
+            return jax.tree_util.tree_map_with_path(
+                lambda k, _: data[jax.tree_util.keystr(k)], template)
+
+    def close(self) -> None:
+        pass
+
+
+def manager(directory: str, max_to_keep: int = 2):
+    if jax.process_count() > 1:
+        return LocalCheckpoints(directory, max_to_keep)
     return ocp.CheckpointManager(
         os.path.abspath(directory),
         options=ocp.CheckpointManagerOptions(max_to_keep=max_to_keep, create=True),
     )
 
 
-def save(mgr: ocp.CheckpointManager, step: int, state) -> None:
-    mgr.save(step, args=ocp.args.StandardSave(_to_saveable(state)))
+def save(mgr, step: int, state) -> None:
+    state = serialization.to_state_dict(_to_saveable(state))
+    if isinstance(mgr, LocalCheckpoints):
+        mgr.save(step, state)
+        return
+    mgr.save(step, args=ocp.args.StandardSave(state))
     mgr.wait_until_finished()
 
 
-def restore(mgr: ocp.CheckpointManager, template, step: int | None = None):
+def restore(mgr, template, step: int | None = None):
     """Restore into the structure of `template` (e.g. a fresh `init` output). Returns
     (state, step) or (None, None) when there is no checkpoint."""
     step = mgr.latest_step() if step is None else step
     if step is None:
         return None, None
-    abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, _to_saveable(template))
-    raw = mgr.restore(step, args=ocp.args.StandardRestore(abstract))
+    saveable = _to_saveable(template)
+    abstract = serialization.to_state_dict(
+        jax.tree.map(ocp.utils.to_shape_dtype_struct, saveable))
+    if isinstance(mgr, LocalCheckpoints):
+        raw = mgr.restore(step, abstract)
+    else:
+        raw = mgr.restore(step, args=ocp.args.StandardRestore(abstract))
+    raw = serialization.from_state_dict(saveable, raw)
     state = jax.tree.map(
         lambda t, r: jax.random.wrap_key_data(r) if _is_key(t) else r, template, raw,
         is_leaf=_is_key,

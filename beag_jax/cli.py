@@ -1,4 +1,4 @@
-"""`beag train | eval | plot`: a thin command line over beag_jax.run (help from field docs)."""
+"""`beag train | sweep | eval | plot`: a thin command line over beag_jax.run and .sweep."""
 
 from __future__ import annotations
 
@@ -7,6 +7,7 @@ import dataclasses
 import json
 import os
 import sys
+from typing import Annotated
 
 import tyro
 
@@ -36,55 +37,123 @@ class TrainArgs:
     no_checkpoints: bool = False
     """Write no checkpoints (e.g. when the replay buffer is too large to save every run)."""
     time_budget_s: float | None = None
-    """Stop (checkpointed, resumable) after the epoch that passes this many seconds."""
+    """Stop (checkpointed, resumable) before an epoch that would end past this many seconds."""
+    distributed: bool = False
+    """Join JAX's distributed runtime (one process per host; see README 'Sweeps'). Coordinator
+    and ranks come from the three flags below, else JAX_COORDINATOR_ADDRESS / BEAG_NUM_PROCESSES
+    / BEAG_PROCESS_ID, else JAX's cluster detection (SLURM, Open MPI)."""
+    coordinator_address: str | None = None
+    """HOST:PORT of process 0's coordinator (implies --distributed)."""
+    num_processes: int | None = None
+    """Processes in the sweep (implies --distributed)."""
+    process_id: int | None = None
+    """This process's rank in [0, num_processes) (implies --distributed)."""
     config: TrainConfig = dataclasses.field(default_factory=TrainConfig)
     """Every training field (defaults come from --env and --preset)."""
 
 
-def _train(argv):
+@dataclasses.dataclass
+class SweepArgs(TrainArgs):
+    """Sweep hyperparameters x seeds, e.g. `beag sweep --grid graph.delta0=2,4,8
+    --grid tau_n=1,3,5 --seeds 4 --out runs/fig8` (traced fields share one program)."""
+
+    grid: Annotated[tuple[str, ...], tyro.conf.UseAppendAction] = ()
+    """FIELD=V1,V2,... (repeatable); FIELD is a TrainConfig path such as tau_n or graph.delta0."""
+
+
+def _prelude(argv, cls, prog):
+    """Join the distributed runtime if asked (before JAX starts), then parse `cls` with the
+    preset of --env/--preset as defaults. Returns (args, None) or (None, resume_dir)."""
     import envs
-    from beag_jax.run import config_from_dict, train_run
 
     pre = argparse.ArgumentParser(add_help=False)
     pre.add_argument("--env", default="point-maze-u")
     pre.add_argument("--preset", default="paper")
     pre.add_argument("--resume", default=None)
+    pre.add_argument("--distributed", action="store_true")
+    pre.add_argument("--coordinator-address", default=None)
+    pre.add_argument("--num-processes", type=int, default=None)
+    pre.add_argument("--process-id", type=int, default=None)
     known, _ = pre.parse_known_args(argv)
+    if known.distributed or any(v is not None for v in (
+            known.coordinator_address, known.num_processes, known.process_id)):
+        from beag_jax import distributed
+
+        try:  # before anything else touches JAX
+            distributed.initialize(known.coordinator_address, known.num_processes,
+                                   known.process_id)
+        except ValueError as e:
+            raise SystemExit(f"error: {e}") from None
     if known.resume:
-        meta_path = os.path.join(known.resume, "config.json")
-        if not os.path.exists(meta_path):
-            raise SystemExit(f"--resume {known.resume!r}: no config.json there")
-        meta = json.load(open(meta_path))
-        cfg = config_from_dict(meta["config"])
-        res = train_run(cfg, known.resume, meta["seeds"], meta["base_seed"], resume=True)
-        _report(res)
-        return
+        return None, known.resume
     if known.env not in envs.list_envs():
         raise SystemExit(f"--env {known.env!r}: valid names: {', '.join(envs.list_envs())}")
     if known.preset not in PRESETS:
         raise SystemExit(f"--preset {known.preset!r}: allowed: {', '.join(PRESETS)}")
-    env = envs.make(known.env)
-    default = TrainArgs(env=known.env, preset=known.preset,
-                        config=get_preset(known.preset, known.env, env))
-    args = tyro.cli(TrainArgs, default=default, args=argv, prog="beag train")
-    cfg = args.config
-    if args.steps is not None:
-        cfg = dataclasses.replace(cfg, total_env_steps=args.steps)
+    default = cls(env=known.env, preset=known.preset,
+                  config=get_preset(known.preset, known.env, envs.make(known.env)))
+    args = tyro.cli(cls, default=default, args=argv, prog=prog)
     if args.seeds < 1:
         raise SystemExit(f"--seeds {args.seeds}: must be >= 1")
+    if args.steps is not None:
+        args = dataclasses.replace(args, config=dataclasses.replace(
+            args.config, total_env_steps=args.steps))
+    return args, None
+
+
+def _run_kw(args) -> dict:
+    return dict(base_seed=args.base_seed, max_epochs=args.max_epochs,
+                checkpoint_every=args.checkpoint_every, time_budget_s=args.time_budget_s,
+                save_checkpoints=not args.no_checkpoints)
+
+
+def _train(argv):
+    from beag_jax.run import config_from_dict, train_run
+
+    args, resume = _prelude(argv, TrainArgs, "beag train")
+    if resume:
+        meta_path = os.path.join(resume, "config.json")
+        if not os.path.exists(meta_path):
+            raise SystemExit(f"--resume {resume!r}: no config.json there")
+        meta = json.load(open(meta_path))
+        cfg = config_from_dict(meta["config"])
+        res = train_run(cfg, resume, meta["seeds"], meta["base_seed"], resume=True,
+                        hparams=meta.get("hparams"))
+        _report(res)
+        return
     try:
-        res = train_run(cfg, args.out, args.seeds, args.base_seed, max_epochs=args.max_epochs,
-                        checkpoint_every=args.checkpoint_every,
-                        time_budget_s=args.time_budget_s,
-                        save_checkpoints=not args.no_checkpoints)
+        res = train_run(args.config, args.out, args.seeds, **_run_kw(args))
     except ValueError as e:
         raise SystemExit(f"error: {e}") from None
     _report(res)
 
 
+def _sweep(argv):
+    import jax
+
+    from beag_jax.sweep import parse_grid, run_sweep
+
+    args, resume = _prelude(argv, SweepArgs, "beag sweep")
+    if resume:
+        raise SystemExit("beag sweep: resume each run with `beag train --resume OUT/NAME`")
+    try:
+        path = run_sweep(args.config, args.out, parse_grid(list(args.grid)),
+                         list(range(args.seeds)), progress=True, **_run_kw(args))
+    except ValueError as e:
+        raise SystemExit(f"error: {e}") from None
+    if jax.process_index() == 0:
+        print(open(path).read())
+        print("summary:", path)
+
+
 def _report(res):
+    import jax
+
     from beag_jax.plots import plot_run
     from beag_jax.run import config_from_dict, make_env
+
+    if jax.process_index() != 0:  # process 0 plots and reports the merged sweep
+        return
 
     last = [r for r in res.rows if r["epoch"] == res.epochs_done]
     succ = sum(r["eval/success"] for r in last) / max(len(last), 1)
@@ -123,9 +192,9 @@ def _eval(argv):
 
 def main(argv=None):
     argv = sys.argv[1:] if argv is None else list(argv)
-    cmds = {"train": _train, "eval": _eval, "plot": _plot}
+    cmds = {"train": _train, "sweep": _sweep, "eval": _eval, "plot": _plot}
     if not argv or argv[0] not in cmds:
-        print("usage: beag {train,eval,plot} [--help]", file=sys.stderr)
+        print("usage: beag {train,sweep,eval,plot} [--help]", file=sys.stderr)
         raise SystemExit(2)
     cmds[argv[0]](argv[1:])
 

@@ -19,6 +19,7 @@ def evaluate_run(run_dir: str) -> dict[int, dict[str, float]]:
     env = make_env(cfg)
     trainer = make_train(cfg, env)
     template = jax.eval_shape(jax.vmap(trainer.init), seed_keys(meta["base_seed"], meta["seeds"]))
+    # (the restored state carries each row's own traced hparams)
     template = jax.tree.map(lambda s: np.zeros(s.shape, s.dtype) if not jax.dtypes.issubdtype(
         s.dtype, jax.dtypes.prng_key) else jax.random.split(jax.random.key(0), s.shape[0]),
         template)

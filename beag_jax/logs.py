@@ -51,18 +51,31 @@ class MetricsWriter:
         return new
 
     def _write_csv(self):
-        keys = sorted({k for r in self.rows for k in r},
-                      key=lambda k: (k not in ("epoch", "seed"), k))
-        tmp = self.csv + ".tmp"
-        with open(tmp, "w", newline="") as f:
-            w = csv.DictWriter(f, fieldnames=keys)
-            w.writeheader()
-            w.writerows(self.rows)
-        os.replace(tmp, self.csv)
+        _write_csv(self.csv, self.rows)
 
     def close(self):
         if self._tb is not None:
             self._tb.close()
+
+
+def _write_csv(path: str, rows: list[dict]) -> None:
+    keys = sorted({k for r in rows for k in r}, key=lambda k: (k not in ("epoch", "seed"), k))
+    tmp = path + ".tmp"
+    with open(tmp, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=keys)
+        w.writeheader()
+        w.writerows(rows)
+    os.replace(tmp, path)
+
+
+def write_rows(run_dir: str, rows: list[dict]) -> None:
+    """Write metrics.jsonl and metrics.csv from rows (e.g. a merged sweep), atomically."""
+    tmp = os.path.join(run_dir, "metrics.jsonl.tmp")
+    with open(tmp, "w") as f:
+        for r in rows:
+            f.write(json.dumps(r) + "\n")
+    os.replace(tmp, os.path.join(run_dir, "metrics.jsonl"))
+    _write_csv(os.path.join(run_dir, "metrics.csv"), rows)
 
 
 def read_rows(run_dir: str) -> list[dict]:

@@ -14,15 +14,16 @@ import os
 import time
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, NamedSharding
 from jax.sharding import PartitionSpec as PS
 
 import envs
-from beag_jax import checkpoint
+from beag_jax import checkpoint, distributed
 from beag_jax.config import TrainConfig
-from beag_jax.logs import MetricsWriter
-from beag_jax.train import TrainState, make_train
+from beag_jax.logs import MetricsWriter, read_rows
+from beag_jax.train import TRACED_FIELDS, TrainState, default_hparams, make_train
 
 
 def make_env(cfg: TrainConfig):
@@ -63,7 +64,7 @@ def config_from_dict(d: dict) -> TrainConfig:
 
 
 def _seed_sharding(num_seeds: int):
-    devices = jax.devices()
+    devices = jax.local_devices()
     if len(devices) <= 1 or num_seeds % len(devices):
         return None
     return NamedSharding(Mesh(np.asarray(devices), ("seeds",)), PS("seeds"))
@@ -104,34 +105,107 @@ def train_run(
     on_epoch=None,
     time_budget_s: float | None = None,
     save_checkpoints: bool = True,
+    hparams: dict[str, list] | None = None,
 ) -> RunResult:
     """Train `seeds` seeds of `cfg` into `run_dir` (created); `resume` continues from its last
     checkpoint. `max_epochs` stops early (the config's epoch count stays the target), and so
     does `time_budget_s` (wall-clock seconds from the start: no epoch is begun that the last
     epoch's duration says would end past it; the last epoch is checkpointed, so `--resume`
-    continues it)."""
+    continues it).
+
+    In a multi-process run (`jax.distributed.initialize` called, see beag_jax.distributed)
+    each process trains its block of the seeds into RUN_DIR/process_PPP and process 0 writes
+    the merged view into RUN_DIR; the returned rows are then the merged ones.
+
+    `hparams` gives per-row values of traced fields (beag_jax.train.TRACED_FIELDS), one list
+    entry per entry of `seeds` (which may then repeat a seed): one program trains every row."""
     seed_list = list(range(seeds)) if isinstance(seeds, int) else list(seeds)
     if not seed_list:
         raise ValueError(f"seeds={seeds}; must be >= 1")
+    hparams = _check_hparams(cfg, hparams or {}, len(seed_list))
     if checkpoint_every < 1:
         raise ValueError(f"checkpoint_every={checkpoint_every}; must be >= 1")
+    kw = dict(base_seed=base_seed, resume=resume, max_epochs=max_epochs,
+              checkpoint_every=checkpoint_every, graph_every=graph_every, progress=progress,
+              on_epoch=on_epoch, time_budget_s=time_budget_s, save_checkpoints=save_checkpoints)
+    nproc = jax.process_count()
+    if nproc == 1:
+        return _train_seeds(cfg, run_dir, seed_list, hparams, **kw)
+    if len(seed_list) < nproc:
+        raise ValueError(f"seeds={len(seed_list)} for {nproc} processes; need at least one "
+                         "seed per process")
+    pid = jax.process_index()
+    blocks = [distributed.process_seeds(list(range(len(seed_list))), p, nproc)
+              for p in range(nproc)]  # row indices
+    sweep_path = os.path.join(run_dir, "sweep.json")
+    if resume:
+        with open(sweep_path) as f:
+            sweep = json.load(f)
+        if sweep["blocks"] != blocks:
+            raise ValueError(f"--resume {run_dir!r}: it ran with {sweep['num_processes']} "
+                             f"processes; relaunch it with that many (got {nproc})")
+    make_train(cfg, make_env(cfg))  # refuse a bad config in every process before training
+    if pid == 0 and not resume:
+        os.makedirs(run_dir, exist_ok=True)
+        _write_meta(run_dir, cfg, seed_list, base_seed, make_train(cfg, make_env(cfg)), hparams)
+        with open(sweep_path, "w") as f:
+            json.dump({"num_processes": nproc, "seeds": seed_list, "blocks": blocks}, f)
+    mine = blocks[pid]
+    local = _train_seeds(cfg, distributed.process_dir(run_dir, pid),
+                         [seed_list[i] for i in mine],
+                         {f: [v[i] for i in mine] for f, v in hparams.items()},
+                         **{**kw, "progress": progress and pid == 0})
+    distributed.barrier("trained")
+    if pid == 0:
+        distributed.merge(run_dir, nproc)
+    distributed.barrier("merged")
+    rows = read_rows(run_dir)
+    return dataclasses.replace(local, run_dir=run_dir, rows=rows)
+
+
+def _check_hparams(cfg: TrainConfig, hparams: dict[str, list], rows: int) -> dict[str, list]:
+    """Per-row traced values: known fields, one value per row, each row a valid config."""
+    for f, v in hparams.items():
+        if f not in TRACED_FIELDS:
+            raise ValueError(f"hparams field {f!r} cannot vary inside one program; traced "
+                             f"fields: {', '.join(TRACED_FIELDS)} (sweep the others as runs)")
+        if len(v) != rows:
+            raise ValueError(f"hparams[{f!r}] has {len(v)} values for {rows} seeds")
+    env = make_env(cfg)
+    for combo in {tuple((f, v[i]) for f, v in hparams.items()) for i in range(rows)}:
+        dataclasses.replace(cfg, **dict(combo)).validate(env)
+    return {f: list(v) for f, v in hparams.items()}
+
+
+def _write_meta(run_dir, cfg, seed_list, base_seed, trainer, hparams) -> None:
+    with open(os.path.join(run_dir, "config.json"), "w") as f:
+        json.dump({"config": config_to_dict(cfg), "seeds": seed_list, "base_seed": base_seed,
+                   "hparams": hparams, "num_epochs": trainer.num_epochs,
+                   "steps_per_epoch": trainer.steps_per_epoch,
+                   "warmup_steps": trainer.warmup_steps}, f, indent=2)
+
+
+def _train_seeds(cfg: TrainConfig, run_dir: str, seed_list: list[int],
+                 hparams: dict[str, list], base_seed: int,
+                 resume: bool, max_epochs: int | None, checkpoint_every: int, graph_every: int,
+                 progress: bool, on_epoch, time_budget_s: float | None,
+                 save_checkpoints: bool) -> RunResult:
     env = make_env(cfg)
     trainer = make_train(cfg, env)  # validates the config before anything is traced
     os.makedirs(run_dir, exist_ok=True)
-    meta_path = os.path.join(run_dir, "config.json")
     if not resume:
-        with open(meta_path, "w") as f:
-            json.dump({"config": config_to_dict(cfg), "seeds": seed_list, "base_seed": base_seed,
-                       "num_epochs": trainer.num_epochs, "steps_per_epoch": trainer.steps_per_epoch,
-                       "warmup_steps": trainer.warmup_steps}, f, indent=2)
+        _write_meta(run_dir, cfg, seed_list, base_seed, trainer, hparams)
     keys = seed_keys(base_seed, seed_list)
+    hp = jax.vmap(lambda i: default_hparams(cfg, env, **{f: jnp.asarray(v)[i]
+                                                         for f, v in hparams.items()}))(
+        jnp.arange(len(seed_list)))
     sharding = _seed_sharding(len(seed_list))
     if sharding is not None:
-        keys = jax.device_put(keys, sharding)
+        keys, hp = jax.device_put((keys, hp), sharding)
     init_fn = jax.jit(jax.vmap(trainer.init))
     epoch_fn = jax.jit(jax.vmap(trainer.epoch), donate_argnums=0)
     t0 = time.time()
-    state = init_fn(keys)
+    state = init_fn(keys, hp)
     mgr = checkpoint.manager(os.path.join(run_dir, "checkpoints"))
     start_epoch = 0
     if resume:
@@ -196,7 +270,7 @@ def train_run(
     mgr.close()
     result = RunResult(run_dir, writer.rows, epochs_done, stopped, time.time() - t0, compile_s)
     info = {"device": jax.devices()[0].device_kind, "platform": jax.devices()[0].platform,
-            "num_devices": jax.device_count(), "jax": jax.__version__,
+            "num_devices": jax.local_device_count(), "jax": jax.__version__,
             "cpu_count": os.cpu_count(),
             "wall_s": round(result.wall_s, 1), "first_epoch_s_incl_compile": round(compile_s, 1),
             "epochs_done": epochs_done, "seeds": seed_list, "resumed": resume,

@@ -54,6 +54,27 @@ class Tracker:
     replan: jax.Array  # (E,) int32, replan priority before acting (0 = keep the path)
 
 
+TRACED_FIELDS = ("tau_n", "tau_t", "reach_radius")
+"""TrainConfig fields read from the state, not baked into the program: rows of one vmapped
+program (a sweep, beag_jax.sweep) may differ in them. Every other field fixes shapes or code."""
+
+
+@struct.dataclass
+class HParams:
+    tau_n: jax.Array  # () int32
+    tau_t: jax.Array  # () int32
+    reach_radius: jax.Array  # () float32
+
+
+def default_hparams(cfg: TrainConfig, env, **values) -> HParams:
+    """The traced fields of `cfg` (overridden by `values`), as device scalars."""
+    v = {"tau_n": cfg.tau_n, "tau_t": cfg.tau_t,
+         "reach_radius": cfg.reach_radius or env.reward_threshold, **values}
+    return HParams(tau_n=jnp.asarray(v["tau_n"], jnp.int32),
+                   tau_t=jnp.asarray(v["tau_t"], jnp.int32),
+                   reach_radius=jnp.asarray(v["reach_radius"], jnp.float32))
+
+
 @struct.dataclass
 class TrainState:
     agent: AgentState
@@ -65,12 +86,13 @@ class TrainState:
     epoch: jax.Array  # () int32
     refine_pending: jax.Array  # () bool, FindPath found no path avoiding V_u
     visits: jax.Array  # (N,) int32, waypoint attempts aimed at each node (Figure 1 map)
+    hparams: HParams  # tau_n, tau_t, reach radius of this row (TRACED_FIELDS)
 
 
 class Trainer(NamedTuple):
-    init: Callable[[jax.Array], TrainState]
+    init: Callable[..., TrainState]  # (key, hparams=None)
     epoch: Callable[[TrainState], tuple[TrainState, dict]]
-    train: Callable[[jax.Array], tuple[TrainState, dict]]
+    train: Callable[..., tuple[TrainState, dict]]  # (key, hparams=None)
     evaluate: Callable[[TrainState], dict]
     num_epochs: int
     steps_per_epoch: int
@@ -128,7 +150,6 @@ def make_train(cfg: TrainConfig, env) -> Trainer:
     n = cfg.graph.max_nodes
     k = env.goal_size
     lo, hi = np.asarray(env.goal_low, float), np.asarray(env.goal_high, float)
-    reach = float(cfg.reach_radius or env.reward_threshold)
     a_max = float(env.action_max)
     refine = G.make_refine(cfg.graph, lo, hi)
     n_updates = cfg.updates_per_vector_step
@@ -214,13 +235,13 @@ def make_train(cfg: TrainConfig, env) -> Trainer:
                          -1)
         return target, node, on_node
 
-    def advance_tracker(tracker: Tracker, achieved, target, node, on_node,
+    def advance_tracker(hp: HParams, tracker: Tracker, achieved, target, node, on_node,
                         replan_on_goal: bool = True):
         """Reached / timed out (Algorithm 1). Returns tracker and per-env event flags."""
-        hit = jnp.linalg.norm(achieved - target, axis=-1) <= reach
+        hit = jnp.linalg.norm(achieved - target, axis=-1) <= hp.reach_radius
         timer = tracker.timer + 1
         reached = hit & on_node
-        timeout = ~hit & on_node & (timer > cfg.tau_t)
+        timeout = ~hit & on_node & (timer > hp.tau_t)
         reached_goal = hit & ~on_node
         index = tracker.index + reached.astype(jnp.int32)
         p_len = tracker.path.nodes.shape[-1]
@@ -261,8 +282,9 @@ def make_train(cfg: TrainConfig, env) -> Trainer:
         achieved = next_state.info["achieved_goal"]
         buf = B.add_step(ts.buffer, t, action, target, next_state.obs, achieved)
         attempted = tracker.timer == 0
-        tracker, reached, timeout = advance_tracker(tracker, achieved, target, node, on_node)
-        graph = G.record_outcomes(ts.graph, node, reached, timeout, cfg.tau_n)
+        tracker, reached, timeout = advance_tracker(ts.hparams, tracker, achieved, target, node,
+                                                    on_node)
+        graph = G.record_outcomes(ts.graph, node, reached, timeout, ts.hparams.tau_n)
         # Remember a real state for each reached node (lowest env index wins, deterministic).
         who = jnp.full(n + 1, e, jnp.int32).at[jnp.where(reached, node, n)].min(jnp.arange(e))
         writer = reached & (who[jnp.maximum(node, 0)] == jnp.arange(e))
@@ -333,8 +355,8 @@ def make_train(cfg: TrainConfig, env) -> Trainer:
             action = agent.act(ts.agent.actor, env_state.obs, target, None, False)
             env_state = jax.vmap(env.step)(env_state, action)
             # As released, evaluation keeps chasing g once there (no replan on reaching it).
-            tracker, _, _ = advance_tracker(tracker, env_state.info["achieved_goal"], target,
-                                            node, on_node, replan_on_goal=False)
+            tracker, _, _ = advance_tracker(ts.hparams, tracker, env_state.info["achieved_goal"],
+                                            target, node, on_node, replan_on_goal=False)
             return (env_state, tracker), None
 
         (env_state, _), _ = jax.lax.scan(step, (env_state, tracker), None, length=t_len)
@@ -367,7 +389,7 @@ def make_train(cfg: TrainConfig, env) -> Trainer:
         return ts.replace(key=key, buffer=B.end_episodes(buf), env_steps=ts.env_steps + e * t_len
                           ), None
 
-    def init(key: jax.Array) -> TrainState:
+    def init(key: jax.Array, hparams: HParams | None = None) -> TrainState:
         key, key_agent, key_graph, key_ref = jax.random.split(key, 4)
         agent_state = agent.init(key_agent)
         buf = B.init_buffer(cfg.buffer, e, t_len, env.observation_size, k, env.action_size)
@@ -381,6 +403,7 @@ def make_train(cfg: TrainConfig, env) -> Trainer:
             agent=agent_state, buffer=buf, graph=graph, node_obs=node_obs, key=key,
             env_steps=jnp.zeros((), jnp.int32), epoch=jnp.zeros((), jnp.int32),
             refine_pending=jnp.zeros((), bool), visits=jnp.zeros(n, jnp.int32),
+            hparams=default_hparams(cfg, env) if hparams is None else hparams,
         )
         ts, _ = jax.lax.scan(warmup_episode, ts, None, length=cfg.warmup_rounds)
         return ts
@@ -402,14 +425,16 @@ def make_train(cfg: TrainConfig, env) -> Trainer:
         ts = ts.replace(epoch=ts.epoch + 1)
         metrics["train/env_steps"] = ts.env_steps
         metrics["train/epoch"] = ts.epoch
+        metrics.update({f"hp/{f}": getattr(ts.hparams, f) for f in TRACED_FIELDS})
         return ts, metrics
 
-    def train(key):
-        ts = init(key)
+    def train(key, hparams: HParams | None = None):
+        ts = init(key, hparams)
         return jax.lax.scan(lambda s, _: epoch(s), ts, None, length=num_epochs)
 
     return Trainer(init, epoch, train, evaluate, num_epochs, cfg.steps_per_epoch(env),
                    cfg.warmup_steps(env))
 
 
-__all__ = ["TrainState", "Trainer", "Tracker", "make_train"]
+__all__ = ["TRACED_FIELDS", "HParams", "TrainState", "Trainer", "Tracker", "default_hparams",
+           "make_train"]

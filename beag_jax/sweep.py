@@ -1,0 +1,150 @@
+"""Hyperparameter sweeps (e.g. the paper's Figure 8 ablations: delta0 x tau_n x seeds).
+
+A grid such as `graph.delta0=2,4,8 tau_n=1,3,5` is split by what each field does to the
+program:
+
+- traced fields (`beag_jax.train.TRACED_FIELDS`: tau_n, tau_t, reach_radius) are read from the
+  training state, so every value of them runs inside ONE compiled program: its rows are
+  (traced combination x seed), vmapped and sharded like seeds;
+- every other field (delta0, capacities, network sizes, num_envs, learning rates, presets'
+  switches, ...) fixes shapes or code, so each of its combinations is its own run directory
+  under OUT/, compiled once.
+
+Every row of every run keeps its seed's key, so combination c with seed i sees the same
+environment and network initialisation as any other combination with seed i (common random
+numbers across the ablation). `summary.csv` holds the final evaluation of every combination.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import itertools
+import json
+import os
+
+import numpy as np
+
+from beag_jax.config import TrainConfig
+from beag_jax.train import TRACED_FIELDS
+
+
+def parse_grid(specs: list[str]) -> dict[str, list[str]]:
+    """`["graph.delta0=2,4,8", "tau_n=1,3"]` -> {"graph.delta0": ["2", "4", "8"], ...}."""
+    grid = {}
+    for spec in specs:
+        name, sep, values = spec.partition("=")
+        if not sep or not name or not values:
+            raise ValueError(f"--grid {spec!r}; expected FIELD=V1,V2,... (e.g. tau_n=1,3,5)")
+        if name in grid:
+            raise ValueError(f"--grid {name!r} given twice")
+        grid[name] = [v for v in values.split(",") if v]
+    return grid
+
+
+def _field(cfg, path: str):
+    obj = cfg
+    for part in path.split("."):
+        if not dataclasses.is_dataclass(obj) or part not in {f.name for f in
+                                                              dataclasses.fields(obj)}:
+            raise ValueError(f"--grid field {path!r} is not a TrainConfig field")
+        obj = getattr(obj, part)
+    return obj
+
+
+def _convert(cfg: TrainConfig, path: str, text: str):
+    current = _field(cfg, path)
+    try:
+        if isinstance(current, bool):
+            if text.lower() not in ("true", "false"):
+                raise ValueError
+            return text.lower() == "true"
+        if isinstance(current, int):
+            return int(text)
+        if isinstance(current, float) or current is None:
+            return float(text)
+        if isinstance(current, str):
+            return text
+    except ValueError:
+        pass
+    raise ValueError(f"--grid {path}={text!r}: cannot be read as the field's type "
+                     f"({type(current).__name__})")
+
+
+def replace_path(cfg, path: str, value):
+    """dataclasses.replace along a dotted path (`graph.delta0`)."""
+    head, _, rest = path.partition(".")
+    if not rest:
+        return dataclasses.replace(cfg, **{head: value})
+    return dataclasses.replace(cfg, **{head: replace_path(getattr(cfg, head), rest, value)})
+
+
+def plan(cfg: TrainConfig, grid: dict[str, list[str]], seeds: list[int]):
+    """[(name, static config, seeds per row, traced hparams per row, combos)] for the grid."""
+    values = {k: [_convert(cfg, k, v) for v in vs] for k, vs in grid.items()}
+    traced = {k: v for k, v in values.items() if k in TRACED_FIELDS}
+    static = {k: v for k, v in values.items() if k not in TRACED_FIELDS}
+    traced_combos = [dict(zip(traced, c, strict=True))
+                     for c in itertools.product(*traced.values())]
+    runs = []
+    for combo in itertools.product(*static.values()):
+        fixed = dict(zip(static, combo, strict=True))
+        run_cfg = cfg
+        for k, v in fixed.items():
+            run_cfg = replace_path(run_cfg, k, v)
+        name = ",".join(f"{k}={v}" for k, v in fixed.items()) or "base"
+        row_seeds = [s for _ in traced_combos for s in seeds]
+        hparams = {k: [c[k] for c in traced_combos for _ in seeds] for k in traced}
+        runs.append((name, run_cfg, row_seeds, hparams, fixed))
+    return runs
+
+
+def run_sweep(cfg: TrainConfig, out: str, grid: dict[str, list[str]], seeds: list[int],
+              **train_kw) -> str:
+    """Train every combination of `grid` x `seeds` under `out`; returns summary.csv's path."""
+    from beag_jax.run import train_run
+
+    runs = plan(cfg, grid, seeds)
+    for _, run_cfg, _, _, _ in runs:  # refuse any bad combination before training any
+        run_cfg.validate(_env(run_cfg))
+    os.makedirs(out, exist_ok=True)
+    with open(os.path.join(out, "sweep_grid.json"), "w") as f:
+        json.dump({"grid": grid, "seeds": seeds, "traced": [k for k in grid if k in
+                                                            TRACED_FIELDS]}, f, indent=2)
+    summary = []
+    for name, run_cfg, row_seeds, hparams, fixed in runs:
+        res = train_run(run_cfg, os.path.join(out, name), row_seeds, hparams=hparams,
+                        **train_kw)
+        summary += _summarise(res.rows, fixed, list(hparams))
+    path = os.path.join(out, "summary.csv")
+    with open(path, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(summary[0]))
+        w.writeheader()
+        w.writerows(summary)
+    return path
+
+
+def _env(cfg):
+    from beag_jax.run import make_env
+
+    return make_env(cfg)
+
+
+def _summarise(rows: list[dict], fixed: dict, traced: list[str]) -> list[dict]:
+    last = max(r["epoch"] for r in rows)
+    final = [r for r in rows if r["epoch"] == last]
+    groups: dict[tuple, list[dict]] = {}
+    for r in final:
+        groups.setdefault(tuple(r[f"hp/{k}"] for k in traced), []).append(r)
+    out = []
+    for key, rs in groups.items():
+        succ = np.array([r["eval/success"] for r in rs])
+        out.append({**fixed, **dict(zip(traced, key, strict=True)), "seeds": len(rs),
+                    "epoch": last, "env_steps": rs[0]["train/env_steps"],
+                    "eval_success_mean": float(succ.mean()),
+                    "eval_success_std": float(succ.std()),
+                    "graph_nodes_mean": float(np.mean([r["graph/nodes"] for r in rs]))})
+    return out
+
+
+__all__ = ["parse_grid", "plan", "replace_path", "run_sweep"]

@@ -1,0 +1,103 @@
+"""Multi-process seed sweeps on JAX's distributed runtime, on CPU: local processes joined by
+`jax.distributed.initialize` on localhost give the same per-seed metrics as one process, write
+only their own seeds, merge at the end, and a killed sweep resumes."""
+
+import json
+import os
+import socket
+import subprocess
+import sys
+import time
+
+import pytest
+
+from beag_jax import distributed
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+_SCRIPT = r"""
+import json, sys
+from beag_jax import distributed
+if int(sys.argv[3]) > 1:
+    distributed.initialize(sys.argv[2], int(sys.argv[3]), int(sys.argv[4]), heartbeat_timeout_s=10)
+from tests.test_train import tiny
+from beag_jax.run import train_run
+cfg = tiny(total_env_steps=80 + int(sys.argv[5]) * 80)  # warm-up + N epochs of 80 steps
+res = train_run(cfg, sys.argv[1], seeds=[0, 1, 2], progress=False,
+                resume=sys.argv[6] == "1", checkpoint_every=1)
+print(json.dumps(res.rows))
+"""
+
+
+def _port() -> int:
+    with socket.socket() as s:
+        s.bind(("localhost", 0))
+        return s.getsockname()[1]
+
+
+def _launch(run_dir, nproc, epochs, resume=False, port=None):
+    env = {**os.environ, "JAX_PLATFORMS": "cpu", "XLA_FLAGS": ""}
+    addr = f"localhost:{port or _port()}"
+    return [subprocess.Popen([sys.executable, "-c", _SCRIPT, str(run_dir), addr, str(nproc),
+                              str(p), str(epochs), "1" if resume else "0"],
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
+                             cwd=ROOT) for p in range(nproc)]
+
+
+def _rows(procs, timeout=900):
+    outs = [p.communicate(timeout=timeout) for p in procs]
+    for p, (_, err) in zip(procs, outs, strict=True):
+        assert p.returncode == 0, err[-3000:]
+    return json.loads(outs[0][0].strip().splitlines()[-1])
+
+
+def _same(a_rows, b_rows):
+    assert [(r["epoch"], r["seed"]) for r in a_rows] == [(r["epoch"], r["seed"]) for r in b_rows]
+    for a, b in zip(a_rows, b_rows, strict=True):
+        for k in a:
+            assert a[k] == pytest.approx(b[k], rel=1e-4, abs=1e-5), (k, a["seed"])
+
+
+def test_process_seed_blocks_cover_every_seed_once():
+    seeds = list(range(10))
+    blocks = [distributed.process_seeds(seeds, p, 4) for p in range(4)]
+    assert blocks == [[0, 1, 2], [3, 4, 5], [6, 7], [8, 9]]
+    assert distributed.process_seeds([5], 0, 1) == [5]
+
+
+def test_resolve_reads_flags_then_environment(monkeypatch):
+    monkeypatch.setenv("JAX_COORDINATOR_ADDRESS", "host0:1234")
+    monkeypatch.setenv("BEAG_NUM_PROCESSES", "4")
+    monkeypatch.setenv("BEAG_PROCESS_ID", "2")
+    assert distributed.resolve() == {"coordinator_address": "host0:1234", "num_processes": 4,
+                                     "process_id": 2}
+    assert distributed.resolve("h:1", 2, 1)["process_id"] == 1
+    with pytest.raises(ValueError, match="process_id=5"):
+        distributed.resolve("h:1", 2, 5)
+    monkeypatch.setenv("BEAG_NUM_PROCESSES", "four")
+    with pytest.raises(ValueError, match="BEAG_NUM_PROCESSES='four'"):
+        distributed.resolve()
+    monkeypatch.delenv("BEAG_NUM_PROCESSES")
+    with pytest.raises(ValueError, match="HOST:PORT"):
+        distributed.resolve("nohostport", 2, 0)
+
+
+def test_two_processes_equal_one_and_resume_after_a_kill(tmp_path):
+    single = _rows(_launch(tmp_path / "one", 1, 3))
+    # Two processes, killed: process 1 dies once it checkpointed its first epoch.
+    procs = _launch(tmp_path / "two", 2, 3)
+    ckpt = tmp_path / "two" / "process_001" / "checkpoints" / "1"
+    t0 = time.time()
+    while not ckpt.exists() and time.time() - t0 < 600:
+        time.sleep(0.2)
+    assert ckpt.exists(), procs[1].communicate()[1][-3000:]
+    procs[1].kill()
+    procs[0].communicate(timeout=600)  # the runtime stops it at the final barrier
+    with open(tmp_path / "two" / "process_000" / "metrics.jsonl") as f:
+        assert {json.loads(line)["seed"] for line in f} == {0, 1}  # only its own seeds
+    assert (tmp_path / "two" / "process_001" / "checkpoints" / "1").exists()
+    merged = _rows(_launch(tmp_path / "two", 2, 3, resume=True))
+    _same(single, merged)
+    with open(tmp_path / "two" / "run_info.json") as f:
+        assert json.load(f)["num_processes"] == 2
+    assert (tmp_path / "two" / "graphs").is_dir()
