@@ -155,10 +155,18 @@ def train_run(
                          [seed_list[i] for i in mine],
                          {f: [v[i] for i in mine] for f, v in hparams.items()},
                          **{**kw, "progress": progress and pid == 0})
+    t_merge = time.time()
     distributed.barrier("trained")
     if pid == 0:
         distributed.merge(run_dir, nproc)
     distributed.barrier("merged")
+    if pid == 0:  # the sweep's overhead: waiting for the slowest process, then merging
+        info_path = os.path.join(run_dir, "run_info.json")
+        with open(info_path) as f:
+            info = json.load(f)
+        info["barrier_and_merge_s"] = round(time.time() - t_merge, 3)
+        with open(info_path, "w") as f:
+            json.dump(info, f, indent=2)
     rows = read_rows(run_dir)
     return dataclasses.replace(local, run_dir=run_dir, rows=rows)
 
@@ -205,7 +213,8 @@ def _train_seeds(cfg: TrainConfig, run_dir: str, seed_list: list[int],
     init_fn = jax.jit(jax.vmap(trainer.init))
     epoch_fn = jax.jit(jax.vmap(trainer.epoch), donate_argnums=0)
     t0 = time.time()
-    state = init_fn(keys, hp)
+    state = jax.block_until_ready(init_fn(keys, hp))
+    init_s = time.time() - t0
     mgr = checkpoint.manager(os.path.join(run_dir, "checkpoints"))
     start_epoch = 0
     if resume:
@@ -226,13 +235,14 @@ def _train_seeds(cfg: TrainConfig, run_dir: str, seed_list: list[int],
 
         bar = tqdm(total=trainer.num_epochs, initial=start_epoch, unit="epoch",
                    desc=f"{cfg.env} x{len(seed_list)} seeds")
-    compile_s, stopped = 0.0, False
+    compile_s, stopped, epoch_s = 0.0, False, []
     epochs_done = start_epoch
     for ep in range(start_epoch, last):
         t_ep = time.time()
         state, metrics = epoch_fn(state)
         metrics = jax.device_get(metrics)
         dt = time.time() - t_ep
+        epoch_s.append(round(dt, 3))
         if ep == start_epoch:
             compile_s = dt
         epochs_done = ep + 1
@@ -273,6 +283,8 @@ def _train_seeds(cfg: TrainConfig, run_dir: str, seed_list: list[int],
             "num_devices": jax.local_device_count(), "jax": jax.__version__,
             "cpu_count": os.cpu_count(),
             "wall_s": round(result.wall_s, 1), "first_epoch_s_incl_compile": round(compile_s, 1),
+            "init_s_incl_compile_and_warmup": round(init_s, 1), "epoch_s": epoch_s,
+            "steps_per_epoch_per_seed": trainer.steps_per_epoch,
             "epochs_done": epochs_done, "seeds": seed_list, "resumed": resume,
             "stopped_on_nonfinite": stopped}
     with open(os.path.join(run_dir, "run_info.json"), "w") as f:

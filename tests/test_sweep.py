@@ -1,0 +1,51 @@
+"""Hyperparameter sweeps: the grid is split into traced and per-run fields, and traced values
+inside one program give what separately compiled configs give."""
+
+import dataclasses
+
+import jax
+import numpy as np
+import pytest
+
+from beag_jax.run import seed_keys
+from beag_jax.sweep import parse_grid, plan, replace_path
+from beag_jax.train import default_hparams, make_train
+from tests.test_train import _env, tiny
+
+
+def test_grid_splits_traced_from_static_fields():
+    cfg = tiny()
+    runs = plan(cfg, parse_grid(["graph.delta0=4,8", "tau_n=1,3", "tau_t=10"]), [0, 1])
+    assert [name for name, *_ in runs] == ["graph.delta0=4.0", "graph.delta0=8.0"]
+    name, run_cfg, seeds, hparams, fixed = runs[1]
+    assert run_cfg.graph.delta0 == 8.0 and fixed == {"graph.delta0": 8.0}
+    assert seeds == [0, 1, 0, 1]  # (traced combination x seed) rows
+    assert hparams == {"tau_n": [1, 1, 3, 3], "tau_t": [10, 10, 10, 10]}
+    assert replace_path(cfg, "agent.lr_critic", 1e-4).agent.lr_critic == 1e-4
+
+
+@pytest.mark.parametrize("spec, match", [
+    (["tau_n"], "expected FIELD=V1"), (["nope=1"], "not a TrainConfig field"),
+    (["tau_n=x"], "cannot be read"), (["tau_n=1", "tau_n=2"], "given twice"),
+])
+def test_bad_grids_are_refused(spec, match):
+    with pytest.raises(ValueError, match=match):
+        plan(tiny(), parse_grid(spec), [0])
+
+
+def test_traced_tau_n_equals_separately_compiled_configs():
+    cfg = tiny(tau_n=0)
+    env = _env(cfg)
+    keys = seed_keys(0, [0, 0])
+    tr = make_train(cfg, env)
+    hp = jax.vmap(lambda t: default_hparams(cfg, env, tau_n=t))(np.array([0, 5]))
+    state = jax.jit(jax.vmap(tr.init))(keys, hp)
+    _, swept = jax.jit(jax.vmap(tr.epoch))(state)
+    for i, tau_n in enumerate((0, 5)):
+        tr_i = make_train(dataclasses.replace(cfg, tau_n=tau_n), env)
+        s = jax.jit(jax.vmap(tr_i.init))(keys[:1])
+        _, m = jax.jit(jax.vmap(tr_i.epoch))(s)
+        for k in ("graph/cut", "eval/final_dist", "critic/loss_q1", "train/waypoint_timeouts"):
+            np.testing.assert_allclose(swept[k][i], m[k][0], rtol=1e-4, atol=1e-5, err_msg=k)
+    assert swept["hp/tau_n"].tolist() == [0, 5]
+    assert swept["graph/cut"][0] > swept["graph/cut"][1]  # the traced value took effect
