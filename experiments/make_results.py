@@ -112,6 +112,9 @@ def benchmark_tables() -> list[str]:
     table("Training epoch end to end:", "train_epoch",
           ["env", "seeds", "num_envs", "env_steps_per_s", "jit_s", "share_learner",
            "share_physics", "share_planner_and_rest"])
+    table("Seed sweep over devices and processes (one machine; `bench_scaling.py`):",
+          "sweep_scaling", ["env", "seeds", "processes", "devices_per_process",
+                            "env_steps_per_s", "startup_s", "barrier_and_merge_s", "wall_s"])
     return out
 
 
