@@ -101,3 +101,40 @@ def test_two_processes_equal_one_and_resume_after_a_kill(tmp_path):
     with open(tmp_path / "two" / "run_info.json") as f:
         assert json.load(f)["num_processes"] == 2
     assert (tmp_path / "two" / "graphs").is_dir()
+
+
+_TINY_CLI = ["--env", "point-maze-u", "--seeds", "2", "--max-epochs", "1",
+             "--config.num-envs", "2", "--config.episode-length", "40", "--config.tau-t", "15",
+             "--config.batch-size", "32", "--config.warmup-episodes", "2",
+             "--config.episodes-per-epoch", "2", "--config.eval-episodes", "2",
+             "--config.graph.max-nodes", "64", "--config.buffer.capacity-episodes", "16",
+             "--config.agent.networks.hidden", "32", "32"]
+
+
+def test_cli_refuses_bad_launch_flags_before_starting():
+    for flags, match in ((["--num-processes", "2", "--process-id", "5",
+                           "--coordinator-address", "localhost:1"], "process_id=5"),
+                         (["--num-processes", "2", "--process-id", "0",
+                           "--coordinator-address", "nohost"], "HOST:PORT")):
+        res = subprocess.run([sys.executable, "-m", "beag_jax.cli", "train", *flags],
+                             capture_output=True, text=True, timeout=120, cwd=ROOT)
+        assert res.returncode != 0 and match in res.stderr + res.stdout, res.stderr[-1000:]
+
+
+@pytest.mark.slow
+def test_cli_two_processes_write_a_merged_run_with_plots(tmp_path):
+    """The README's launch recipe on localhost: two `beag train` processes, one merged run."""
+    out, addr = tmp_path / "sweep", f"localhost:{_port()}"
+    env = {**os.environ, "JAX_PLATFORMS": "cpu", "XLA_FLAGS": ""}
+    procs = [subprocess.Popen([sys.executable, "-m", "beag_jax.cli", "train", *_TINY_CLI,
+                               "--out", str(out), "--coordinator-address", addr,
+                               "--num-processes", "2", "--process-id", str(p)],
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                              env=env, cwd=ROOT) for p in range(2)]
+    outs = [p.communicate(timeout=900) for p in procs]
+    assert all(p.returncode == 0 for p in procs), outs[1][1][-2000:]
+    assert "eval success" in outs[0][0] and "mean over 2 seeds" in outs[0][0]
+    for f in ("metrics.csv", "success.png", "graph.png", "sweep.json"):
+        assert (out / f).exists(), f
+    with open(out / "process_001" / "metrics.jsonl") as f:
+        assert {json.loads(line)["seed"] for line in f} == {1}
