@@ -6,9 +6,10 @@ from beag_jax.buffer import BufferConfig, BufferState
 from beag_jax.config import PRESETS, TrainConfig, get_preset, paper_preset, released_preset
 from beag_jax.graph import GraphConfig, GraphState, shortest_paths
 from beag_jax.planner import PlannerConfig
-from beag_jax.train import Trainer, TrainState, make_train
+from beag_jax.train import TRACED_FIELDS, HParams, Trainer, TrainState, default_hparams, make_train
 
 __all__ = [
+    "TRACED_FIELDS", "HParams", "default_hparams",
     "PRESETS", "AgentConfig", "AgentState", "BufferConfig", "BufferState", "GraphConfig",
     "GraphState", "PlannerConfig", "TrainConfig", "TrainState", "Trainer", "get_preset",
     "graph", "make_agent", "make_train", "paper_preset", "planner", "released_preset",
