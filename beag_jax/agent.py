@@ -50,6 +50,9 @@ class AgentConfig:
             raise ValueError(f"agent.random_action_prob={self.random_action_prob}; in [0, 1]")
         if self.actor_update_every < 1 or self.target_update_every < 1:
             raise ValueError("agent.actor_update_every and target_update_every must be >= 1")
+        if self.networks.compute_dtype not in ("float32", "bfloat16"):
+            raise ValueError(f"agent.networks.compute_dtype={self.networks.compute_dtype!r}; "
+                             "allowed: float32, bfloat16")
 
 
 @struct.dataclass

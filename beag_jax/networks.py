@@ -19,18 +19,20 @@ import jax.numpy as jnp
 class MLP(nn.Module):
     hidden: Sequence[int]
     out: int
+    dtype: str = "float32"  # compute dtype; parameters and the output stay float32
 
     @nn.compact
     def __call__(self, x):
         for h in self.hidden:
-            x = nn.relu(nn.Dense(h)(x))
-        return nn.Dense(self.out)(x)
+            x = nn.relu(nn.Dense(h, dtype=self.dtype)(x))
+        return nn.Dense(self.out, dtype=self.dtype)(x).astype(jnp.float32)
 
 
 class TwinCritic(nn.Module):
     """Two independent distance heads evaluated as one batched ensemble: (..., 2)."""
 
     hidden: Sequence[int]
+    dtype: str = "float32"
 
     @nn.compact
     def __call__(self, x):
@@ -41,7 +43,7 @@ class TwinCritic(nn.Module):
             in_axes=None,
             out_axes=-1,
             axis_size=2,
-        )(self.hidden, 1)
+        )(self.hidden, 1, self.dtype)
         return ens(x)[..., 0, :]
 
 
@@ -61,6 +63,9 @@ class NetworkConfig:
     """Hidden layer widths of actor and critics (released: 3 x 256 ReLU)."""
     relative_goal: bool = True
     """Actor input g - phi(s) (released AntMaze) instead of g (released Reacher)."""
+    compute_dtype: str = "float32"
+    """Matmul dtype of actor and critics: 'float32' or 'bfloat16' (parameters, losses and
+    optimiser stay float32; benchmarks/bench_update.py --dtype measures the speed)."""
 
 
 class Networks(NamedTuple):
@@ -78,8 +83,8 @@ def make_networks(
     action_max: float,
     achieved_goal: Callable[[jax.Array], jax.Array],
 ) -> Networks:
-    actor = MLP(cfg.hidden, action_size)
-    critic = TwinCritic(cfg.hidden)
+    actor = MLP(cfg.hidden, action_size, cfg.compute_dtype)
+    critic = TwinCritic(cfg.hidden, cfg.compute_dtype)
 
     def actor_input(obs, goal):
         g = goal - achieved_goal(obs) if cfg.relative_goal else goal

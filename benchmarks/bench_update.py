@@ -8,6 +8,7 @@ With --torch, the same update written the released code's way in PyTorch, on the
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import sys
 import time
@@ -19,6 +20,7 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 import envs  # noqa: E402
 from beag_jax.agent import AgentConfig, make_agent  # noqa: E402
 from beag_jax.losses import Transition  # noqa: E402
+from beag_jax.networks import NetworkConfig  # noqa: E402
 from benchmarks.common import emit, row, timed  # noqa: E402
 
 
@@ -94,11 +96,14 @@ def main():
     ap.add_argument("--inner", type=int, default=20, help="updates per timed call (scan)")
     ap.add_argument("--torch", action="store_true")
     ap.add_argument("--precision", default="default", choices=["default", "highest"])
+    ap.add_argument("--dtype", default="float32", choices=["float32", "bfloat16"],
+                    help="networks.compute_dtype (the matmul rate is measured in the same dtype)")
     ap.add_argument("--out", default=None)
     a = ap.parse_args()
     env = envs.make("antmaze-u")
-    agent = make_agent(AgentConfig(), env)
-    peak = matmul_rate(jnp.float32)
+    net = dataclasses.replace(NetworkConfig(), compute_dtype=a.dtype)
+    agent = make_agent(AgentConfig(networks=net), env)
+    peak = matmul_rate(jnp.dtype(a.dtype))
     rows = []
     with jax.default_matmul_precision(a.precision if a.precision != "default" else None):
         for s in a.seeds:
@@ -120,6 +125,7 @@ def main():
             flops = float(cost.get("flops", float("nan"))) / s
             ups = a.inner / run
             rows.append(row("agent_update", seeds=s, batch=a.batch, precision=a.precision,
+                            dtype=a.dtype,
                             jit_s=round(first - run, 2), updates_per_s=round(ups, 1),
                             seed_updates_per_s=round(ups * s, 1),
                             flops_per_update=flops,

@@ -191,3 +191,23 @@ def test_exploration_noise_and_random_actions(point_env, key):
 def test_bad_agent_config(point_env):
     with pytest.raises(ValueError, match="gamma"):
         make_agent(AgentConfig(gamma=1.0), point_env)
+
+
+def test_bfloat16_compute_keeps_float32_params_and_tracks_float32_losses(point_env, key):
+    """networks.compute_dtype='bfloat16': matmuls in bf16, parameters/outputs/losses in f32,
+    losses within bf16 rounding of the float32 agent's on the same batch."""
+    from beag_jax.networks import NetworkConfig
+
+    out = {}
+    for dtype in ("float32", "bfloat16"):
+        cfg = AgentConfig(networks=NetworkConfig(hidden=(64, 64), compute_dtype=dtype))
+        agent = make_agent(cfg, point_env)
+        s = agent.init(key)  # same key: same float32 parameters
+        s2, m = jax.jit(agent.update)(s, _batch(key, point_env), key)
+        assert all(x.dtype == jnp.float32 for x in jax.tree.leaves(s2.critic))
+        assert agent.distance(s2, jnp.zeros((3, 4)), jnp.ones((3, 2))).dtype == jnp.float32
+        out[dtype] = m
+    for k in ("critic/loss_q1", "actor/loss"):
+        assert float(out["bfloat16"][k]) == pytest.approx(float(out["float32"][k]), rel=0.05), k
+    with pytest.raises(ValueError, match="compute_dtype='float16'"):
+        make_agent(AgentConfig(networks=NetworkConfig(compute_dtype="float16")), point_env)
