@@ -55,7 +55,9 @@ def summarize(run_dir: str) -> str:
         f"- settings (config.json): num_envs {cfg['num_envs']}, "
         f"updates/env step {cfg['updates_per_env_step']}, batch {cfg['batch_size']}, "
         f"tau_t {cfg['tau_t']}, delta0 {cfg['graph']['delta0']}, "
-        f"edge weights {cfg['edge_weights']}, goal setting {cfg['goal_setting']}",
+        f"edge weights {cfg['edge_weights']}, goal setting {cfg['goal_setting']}, "
+        f"network compute dtype "
+        f"{cfg['agent']['networks'].get('compute_dtype', 'float32')}",
         f"- final evaluation success (final distance <= env rule): {succ.mean():.2f} +- "
         f"{succ.std():.2f}; strict (within delta_r): {strict.mean():.2f}; best per seed: "
         + ", ".join(f"{best[s]:.1f}" for s in meta["seeds"]),
