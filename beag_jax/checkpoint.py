@@ -67,8 +67,15 @@ class LocalCheckpoints:
         pass
 
 
+def _written_by_a_sweep_process(directory: str) -> bool:
+    return os.path.isdir(directory) and any(
+        os.path.exists(os.path.join(directory, d, "state.npz")) for d in os.listdir(directory))
+
+
 def manager(directory: str, max_to_keep: int = 2):
-    if jax.process_count() > 1:
+    """Orbax's manager; a sweep process's own format when several processes run or when the
+    folder was written by one (e.g. `beag eval` of a sweep in a single process)."""
+    if jax.process_count() > 1 or _written_by_a_sweep_process(directory):
         return LocalCheckpoints(directory, max_to_keep)
     return ocp.CheckpointManager(
         os.path.abspath(directory),

@@ -14,6 +14,19 @@ from beag_jax.train import make_train
 
 
 def evaluate_run(run_dir: str) -> dict[int, dict[str, float]]:
+    """{seed: metrics}; a multi-process sweep's directory is evaluated process by process."""
+    sweep = os.path.join(run_dir, "sweep.json")
+    if os.path.exists(sweep):
+        from beag_jax.distributed import process_dir
+
+        out = {}
+        for p in range(json.load(open(sweep))["num_processes"]):
+            out.update(_evaluate_one(process_dir(run_dir, p)))
+        return out
+    return _evaluate_one(run_dir)
+
+
+def _evaluate_one(run_dir: str) -> dict[int, dict[str, float]]:
     meta = json.load(open(os.path.join(run_dir, "config.json")))
     cfg = config_from_dict(meta["config"])
     env = make_env(cfg)

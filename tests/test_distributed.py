@@ -138,3 +138,6 @@ def test_cli_two_processes_write_a_merged_run_with_plots(tmp_path):
         assert (out / f).exists(), f
     with open(out / "process_001" / "metrics.jsonl") as f:
         assert {json.loads(line)["seed"] for line in f} == {1}
+    ev = subprocess.run([sys.executable, "-m", "beag_jax.cli", "eval", str(out)], env=env,
+                        capture_output=True, text=True, timeout=600, cwd=ROOT)
+    assert ev.returncode == 0 and "seed 0:" in ev.stdout and "seed 1:" in ev.stdout, ev.stderr
