@@ -144,10 +144,10 @@ def train_run(
         if sweep["blocks"] != blocks:
             raise ValueError(f"--resume {run_dir!r}: it ran with {sweep['num_processes']} "
                              f"processes; relaunch it with that many (got {nproc})")
-    make_train(cfg, make_env(cfg))  # refuse a bad config in every process before training
+    trainer = make_train(cfg, make_env(cfg))  # refuse a bad config in every process first
     if pid == 0 and not resume:
         os.makedirs(run_dir, exist_ok=True)
-        _write_meta(run_dir, cfg, seed_list, base_seed, make_train(cfg, make_env(cfg)), hparams)
+        _write_meta(run_dir, cfg, seed_list, base_seed, trainer, hparams)
         with open(sweep_path, "w") as f:
             json.dump({"num_processes": nproc, "seeds": seed_list, "blocks": blocks}, f)
     mine = blocks[pid]
@@ -173,6 +173,8 @@ def train_run(
 
 def _check_hparams(cfg: TrainConfig, hparams: dict[str, list], rows: int) -> dict[str, list]:
     """Per-row traced values: known fields, one value per row, each row a valid config."""
+    if not hparams:
+        return {}
     for f, v in hparams.items():
         if f not in TRACED_FIELDS:
             raise ValueError(f"hparams field {f!r} cannot vary inside one program; traced "
