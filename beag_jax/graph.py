@@ -383,7 +383,10 @@ def make_refine(
 def bellman_ford(
     neighbors: jax.Array, weights: jax.Array, init_dist: jax.Array
 ) -> tuple[jax.Array, jax.Array, jax.Array]:
-    """Multi-source Bellman-Ford on a padded out-neighbour list (Jacobi relaxation).
+    """Multi-source Bellman-Ford on a padded out-neighbour list (push form: scatter-min).
+
+    General: any directed graph given by out-lists, in-degrees unbounded. The planner uses the
+    faster pull form `costs_to_go` instead, which reads each row's own out-edges.
 
     Args:
       neighbors: (N, D) int32, -1 = no edge.
@@ -428,6 +431,63 @@ def bellman_ford(
     )
     dist, parent, hops, _, _ = jax.lax.while_loop(cond, relax, init)
     return dist, parent, hops
+
+
+def costs_to_go(
+    neighbors: jax.Array, weights: jax.Array, exit_cost: jax.Array, sweeps_per_check: int = 1
+) -> tuple[jax.Array, jax.Array]:
+    """Multi-target Bellman-Ford backwards (pull form): the planner's shortest-path kernel.
+
+    Solves C(v) = min(exit_cost(v), min_j weights[v, j] + C(neighbors[v, j])), the cheapest
+    cost from v to leave the graph (for FindPath: to reach g). Each sweep only gathers along
+    v's own out-edges, so no in-edge index and no scatter are needed; on CPU that is several
+    times faster than the push form, and walking `succ` from the start yields the path in order.
+
+    Args:
+      neighbors: (N, D) int32, -1 = no edge.
+      weights: (N, D) float32, non-negative; inf = no edge.
+      exit_cost: (N,) float32, cost of leaving from each node (inf = not a target).
+      sweeps_per_check: Jacobi sweeps between convergence tests (static). More sweeps cost a
+        few wasted sweeps but fewer loop round trips, which pays on GPU.
+
+    Returns:
+      cost (N,) float32 (inf where no target is reachable) and succ (N,) int32, the next node
+      on a cheapest route (-1 where leaving is cheapest or nothing is reachable). `succ` changes
+      only on strict improvement, so it never forms a cycle, zero-weight cycles included.
+    """
+    n, d = neighbors.shape
+    # Slot-major (D, N) so that each slot's min is an elementwise op over all nodes: XLA fuses
+    # the D-way unrolled compare into one vector loop, about 2x faster on CPU than argmin.
+    nbs = jnp.maximum(neighbors, 0).T
+    weights = jnp.where(neighbors >= 0, weights, jnp.inf).T
+
+    def sweep(cost, succ):
+        cand = weights + cost[nbs]  # (D, N)
+        best, step = cand[0], nbs[0]
+        for j in range(1, d):  # first slot wins ties: deterministic
+            better = cand[j] < best
+            best, step = jnp.where(better, cand[j], best), jnp.where(better, nbs[j], step)
+        improved = best < cost
+        return jnp.where(improved, best, cost), jnp.where(improved, step, succ)
+
+    def body(carry):
+        cost, succ, _, it = carry
+        new_cost, new_succ = cost, succ
+        for _ in range(sweeps_per_check):
+            new_cost, new_succ = sweep(new_cost, new_succ)
+        return new_cost, new_succ, jnp.any(new_cost < cost), it + sweeps_per_check
+
+    def cond(carry):
+        return carry[2] & (carry[3] < n)
+
+    init = (
+        exit_cost.astype(jnp.float32),
+        jnp.full(n, -1, jnp.int32),
+        jnp.array(True),
+        jnp.array(0, jnp.int32),
+    )
+    cost, succ, _, _ = jax.lax.while_loop(cond, body, init)
+    return cost, succ
 
 
 def shortest_paths(

@@ -1,6 +1,8 @@
 """FindPath (paper Algorithm 5): attach phi(s) and g to the grid, shortest path, padded waypoints.
 
-Removed nodes are priced in tiers instead of with a literal infinity, so one Bellman-Ford run
+The search runs backwards from g (`graph.costs_to_go`): every node's cost to reach g, then the
+path is the successor chain from the best node attached to phi(s). Removed nodes are priced in
+tiers instead of with a literal infinity, so one Bellman-Ford run
 answers three questions at once (Eq. 5 semantics):
 
 - a path of cost < `removed_penalty` avoids both V_u and this episode's removals H' (status 0);
@@ -21,7 +23,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from beag_jax.graph import DistanceFn, GraphState, bellman_ford
+from beag_jax.graph import DistanceFn, GraphState, costs_to_go
 
 ATTACH_RULES = ("interval", "radius")
 
@@ -54,6 +56,14 @@ class PlannerConfig:
     flat_penalty: float | None = None
     """If set (released code: 1000), removed and cut nodes both cost this flat weight and no
     refinement is ever requested by FindPath."""
+    sweeps_per_check: int | None = None
+    """Bellman-Ford sweeps between convergence tests; None = 1 on CPU, 4 on accelerators,
+    where each test is a device-to-host round trip (see benchmarks/bench_planner.py)."""
+
+    def resolved_sweeps(self) -> int:
+        if self.sweeps_per_check is not None:
+            return self.sweeps_per_check
+        return 1 if jax.default_backend() == "cpu" else 4
 
     def validate(self) -> None:
         if self.attach_rule not in ATTACH_RULES:
@@ -64,6 +74,10 @@ class PlannerConfig:
             raise ValueError(
                 "planner penalties must satisfy 0 < removed_penalty < cut_penalty; got "
                 f"{self.removed_penalty}, {self.cut_penalty}"
+            )
+        if self.sweeps_per_check is not None and self.sweeps_per_check < 1:
+            raise ValueError(
+                f"planner.sweeps_per_check={self.sweeps_per_check}; must be >= 1 or None (auto)"
             )
 
 
@@ -140,36 +154,34 @@ def make_find_path(
     Args of find_path: start (K,) = phi(s); goal (K,) = g; removed (N,) bool = this episode's H'.
     """
     cfg.validate()
+    sweeps = cfg.resolved_sweeps()
 
     def find_path(gs: GraphState, start: jax.Array, goal: jax.Array, removed: jax.Array) -> Path:
         p = cfg.max_path_len
         penalty = node_penalty(cfg, gs, removed)
         weights = effective_weights(cfg, gs, removed)
         d_s, d_g, d_direct = _attach(cfg, gs, start, goal, distance_fn)
-        dist, parent, hops = bellman_ford(gs.neighbors, weights, d_s + penalty)
-        through = dist + d_g
-        last = jnp.argmin(through).astype(jnp.int32)
-        best = through[last]
+        to_goal, succ = costs_to_go(gs.neighbors, weights, d_g, sweeps)
+        through = d_s + penalty + to_goal  # phi(s) -> v (entering v) -> ... -> g
+        first = jnp.argmin(through).astype(jnp.int32)
+        best = through[first]
         use_direct = d_direct <= best
         cost = jnp.minimum(best, d_direct)
-        length = jnp.where(use_direct, 0, hops[last] + 1).astype(jnp.int32)
 
-        # Walk parents back from `last`, writing each node at its hop index (first P kept).
+        # Walk successors forward from `first`; the first P nodes are kept.
         def body(carry):
-            node, nodes = carry
-            h = hops[node]
-            nodes = nodes.at[jnp.where(h < p, h, p)].set(node, mode="drop")
-            return parent[node], nodes
+            node, i, nodes = carry
+            return succ[node], i + 1, nodes.at[i].set(node)
 
         def cond(carry):
-            return carry[0] >= 0
+            return (carry[0] >= 0) & (carry[1] < p)
 
-        start_node = jnp.where(use_direct | ~jnp.isfinite(cost), -1, last)
-        _, nodes = jax.lax.while_loop(cond, body, (start_node, jnp.full(p, -1, jnp.int32)))
-        length = jnp.where(jnp.isfinite(cost), jnp.minimum(length, p), 0)
+        first = jnp.where(use_direct | ~jnp.isfinite(cost), -1, first)
+        _, length, nodes = jax.lax.while_loop(
+            cond, body, (first, jnp.int32(0), jnp.full(p, -1, jnp.int32))
+        )
         in_path = jnp.arange(p) < length
         waypoints = jnp.where(in_path[:, None], gs.pos[jnp.maximum(nodes, 0)], goal[None, :])
-        nodes = jnp.where(in_path, nodes, -1)
         if cfg.flat_penalty is not None:
             status = jnp.where(cost >= cfg.flat_penalty, STATUS_RETRIES_REMOVED, STATUS_CLEAN)
         else:

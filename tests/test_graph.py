@@ -143,6 +143,60 @@ def test_shortest_paths_agree_with_scipy(seed, n, d, p_edge, zero_frac):
             x = parent[x]
 
 
+_ctg_jit = jax.jit(G.costs_to_go, static_argnums=3)
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    seed=st.integers(0, 10_000),
+    n=st.integers(1, 40),
+    d=st.integers(1, 6),
+    p_edge=st.floats(0.0, 1.0),
+    zero_frac=st.sampled_from([0.0, 0.3, 1.0]),
+    sweeps=st.sampled_from([1, 3]),
+)
+def test_costs_to_go_agree_with_scipy_on_the_reversed_graph(seed, n, d, p_edge, zero_frac,
+                                                             sweeps):
+    rng = np.random.default_rng(seed)
+    d = min(d, n)
+    neighbors, weights = _random_graph(rng, n, d, p_edge, zero_frac)
+    exit_cost = np.where(rng.random(n) < 0.3, rng.uniform(0, 5, n), np.inf).astype(np.float32)
+    pad_n, pad_d = 40, 6
+    nb = -np.ones((pad_n, pad_d), np.int32)
+    wt = np.full((pad_n, pad_d), np.inf, np.float32)
+    ex = np.full(pad_n, np.inf, np.float32)
+    nb[:n, :d], wt[:n, :d], ex[:n] = neighbors, weights, exit_cost
+    cost, succ = _ctg_jit(jnp.asarray(nb), jnp.asarray(wt), jnp.asarray(ex), sweeps)
+    cost, succ = np.asarray(cost)[:n], np.asarray(succ)[:n]
+    # Reference: reverse every edge, add a super-source n -> v priced exit_cost(v).
+    rev_nb = -np.ones((n + 1, n + 1), np.int32)
+    rev_w = np.full((n + 1, n + 1), np.inf, np.float32)
+    fill = np.zeros(n + 1, int)
+    for u in range(n):
+        for j in range(d):
+            v = neighbors[u, j]
+            if v >= 0:
+                rev_nb[v, fill[v]], rev_w[v, fill[v]] = u, weights[u, j]
+                fill[v] += 1
+    for v in np.nonzero(np.isfinite(exit_cost))[0]:
+        rev_nb[n, fill[n]], rev_w[n, fill[n]] = v, exit_cost[v]
+        fill[n] += 1
+    ref = _scipy_reference(rev_nb, rev_w, n)[:n]
+    np.testing.assert_allclose(cost, ref, rtol=1e-5, atol=1e-4)
+    for v in range(n):
+        if not np.isfinite(ref[v]):
+            assert succ[v] == -1
+            continue
+        seen, x = set(), v  # successors are cheapest steps and end at a target, no cycle
+        while succ[x] >= 0:
+            assert x not in seen
+            seen.add(x)
+            step = min(wt[x, j] for j in range(pad_d) if nb[x, j] == succ[x])
+            assert np.isclose(step + cost[succ[x]], cost[x], rtol=1e-5, atol=1e-4)
+            x = succ[x]
+        assert np.isclose(exit_cost[x], cost[x], rtol=1e-5, atol=1e-4)
+
+
 def test_shortest_paths_vmap_and_no_retrace():
     rng = np.random.default_rng(0)
     nbs, wts = zip(*[_random_graph(rng, 30, 5, 0.8, 0.1) for _ in range(4)], strict=True)
