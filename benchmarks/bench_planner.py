@@ -8,6 +8,7 @@ networkx's shortest_path (the released code's) and scipy's dijkstra on the same 
 from __future__ import annotations
 
 import argparse
+import itertools
 import os
 import sys
 import time
@@ -34,6 +35,8 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--caps", nargs="+", type=int, default=[256, 1024])
     ap.add_argument("--seeds", nargs="+", type=int, default=[1, 64])
+    ap.add_argument("--sweeps", nargs="+", type=int, default=[0],
+                    help="PlannerConfig.sweeps_per_check values (0 = auto for the backend)")
     ap.add_argument("--reference", action="store_true", help="networkx and scipy rows (CPU)")
     ap.add_argument("--out", default=None)
     a = ap.parse_args()
@@ -48,30 +51,31 @@ def main():
         cfg, lo, hi, gs = grid_for_capacity(cap)
         n0 = int(gs.num_nodes)
         start, goal = jnp.asarray(lo + 0.3), jnp.asarray(hi - 1.3)
-        pcfg = P.PlannerConfig(direct_radius=1.0)
-        fp_euc = P.make_find_path(pcfg, G.euclidean_distance)
-        fp_mlp = P.make_find_path(pcfg, mlp_distance)
         refine = G.make_refine(cfg, lo, hi)
         gs = gs.replace(cut=gs.cut.at[n0 // 2].set(True))
+        for sweeps, s in itertools.product(a.sweeps, a.seeds):
+            pcfg = P.PlannerConfig(direct_radius=1.0, sweeps_per_check=sweeps or None)
+            fp_euc = P.make_find_path(pcfg, G.euclidean_distance)
+            fp_mlp = P.make_find_path(pcfg, mlp_distance)
 
-        def find_only(g):
-            return fp_euc(g, start, goal, jnp.zeros(cap, bool)).cost
+            def find_only(g, fp_euc=fp_euc):
+                return fp_euc(g, start, goal, jnp.zeros(cap, bool)).cost
 
-        def full(g, key):
-            g = G.update_weights(refine(g, key), mlp_distance)
-            return fp_mlp(g, start, goal, jnp.zeros(cap, bool)).cost
+            def full(g, key, fp_mlp=fp_mlp):
+                g = G.update_weights(refine(g, key), mlp_distance)
+                return fp_mlp(g, start, goal, jnp.zeros(cap, bool)).cost
 
-        for s in a.seeds:
             graphs = jax.tree.map(lambda x: jnp.stack([x] * s), gs)
             keys = jax.random.split(jax.random.key(1), s)
             f1 = jax.jit(jax.vmap(find_only))
             c1, r1, _ = timed(f1, graphs, repeats=5)
             f2 = jax.jit(jax.vmap(full))
             c2, r2, _ = timed(f2, graphs, keys, repeats=5)
-            rows.append(row("find_path", capacity=cap, nodes=n0, seeds=s,
+            sw = pcfg.resolved_sweeps()
+            rows.append(row("find_path", capacity=cap, nodes=n0, seeds=s, sweeps_per_check=sw,
                             jit_s=round(c1 - r1, 3), run_ms=round(r1 * 1e3, 3)))
             rows.append(row("find_path_with_weights_and_refine", capacity=cap, nodes=n0,
-                            seeds=s, edges=int(np.sum(np.asarray(gs.neighbors) >= 0)),
+                            seeds=s, sweeps_per_check=sw, edges=int(np.sum(np.asarray(gs.neighbors) >= 0)),
                             jit_s=round(c2 - r2, 3), run_ms=round(r2 * 1e3, 3)))
             emit(rows[-2:], a.out)
         if a.reference:
