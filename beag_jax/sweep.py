@@ -12,7 +12,9 @@ program:
 
 Every row of every run keeps its seed's key, so combination c with seed i sees the same
 environment and network initialisation as any other combination with seed i (common random
-numbers across the ablation). `summary.csv` holds the final evaluation of every combination.
+numbers across the ablation). `summary.csv` holds, per combination, the final evaluation and
+the sample-efficiency / wall-clock trade-off: how many seeds reached `SUCCESS_THRESHOLD`, the
+median env steps and wall-clock seconds (from the run's start, compilation included) to get there.
 """
 
 from __future__ import annotations
@@ -27,6 +29,9 @@ import numpy as np
 
 from beag_jax.config import TrainConfig
 from beag_jax.train import TRACED_FIELDS
+
+SUCCESS_THRESHOLD = 0.9
+"""Evaluation success that counts as solved in summary.csv (the issue's AntMaze-U target)."""
 
 
 def parse_grid(specs: list[str]) -> dict[str, list[str]]:
@@ -115,7 +120,7 @@ def run_sweep(cfg: TrainConfig, out: str, grid: dict[str, list[str]], seeds: lis
     for name, run_cfg, row_seeds, hparams, fixed in runs:
         res = train_run(run_cfg, os.path.join(out, name), row_seeds, hparams=hparams,
                         **train_kw)
-        summary += _summarise(res.rows, fixed, list(hparams))
+        summary += _summarise(res.rows, fixed, list(hparams), _epoch_clock(res.run_dir))
     path = os.path.join(out, "summary.csv")
     with open(path, "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=list(summary[0]))
@@ -130,20 +135,48 @@ def _env(cfg):
     return make_env(cfg)
 
 
-def _summarise(rows: list[dict], fixed: dict, traced: list[str]) -> list[dict]:
+def _epoch_clock(run_dir: str) -> dict[int, float]:
+    """Epoch -> wall-clock seconds since the run started (init, compile and warm-up included)."""
+    try:
+        with open(os.path.join(run_dir, "run_info.json")) as f:
+            info = json.load(f)
+    except (OSError, ValueError):
+        return {}
+    if info.get("resumed") or "epoch_s" not in info:
+        return {}  # a resumed run's clock restarts: no honest time-to-threshold
+    clock = np.cumsum(info["epoch_s"]) + info["init_s_incl_compile_and_warmup"]
+    return {e + 1: float(t) for e, t in enumerate(clock)}
+
+
+def _first_epoch_at(rows: list[dict], threshold: float) -> int | None:
+    for r in sorted(rows, key=lambda r: r["epoch"]):
+        if r["eval/success"] >= threshold:
+            return r["epoch"]
+    return None
+
+
+def _summarise(rows: list[dict], fixed: dict, traced: list[str],
+               clock: dict[int, float]) -> list[dict]:
     last = max(r["epoch"] for r in rows)
-    final = [r for r in rows if r["epoch"] == last]
     groups: dict[tuple, list[dict]] = {}
-    for r in final:
+    for r in rows:
         groups.setdefault(tuple(r[f"hp/{k}"] for k in traced), []).append(r)
     out = []
     for key, rs in groups.items():
-        succ = np.array([r["eval/success"] for r in rs])
-        out.append({**fixed, **dict(zip(traced, key, strict=True)), "seeds": len(rs),
-                    "epoch": last, "env_steps": rs[0]["train/env_steps"],
+        final = [r for r in rs if r["epoch"] == last]
+        succ = np.array([r["eval/success"] for r in final])
+        steps_of = {r["epoch"]: r["train/env_steps"] for r in rs}
+        hit = [e for e in (_first_epoch_at([r for r in rs if r["seed"] == s], SUCCESS_THRESHOLD)
+                           for s in sorted({r["seed"] for r in rs})) if e is not None]
+        med = sorted(hit)[(len(hit) - 1) // 2] if hit else None  # lower median if even
+        out.append({**fixed, **dict(zip(traced, key, strict=True)), "seeds": len(final),
+                    "epoch": last, "env_steps": final[0]["train/env_steps"],
                     "eval_success_mean": float(succ.mean()),
                     "eval_success_std": float(succ.std()),
-                    "graph_nodes_mean": float(np.mean([r["graph/nodes"] for r in rs]))})
+                    "graph_nodes_mean": float(np.mean([r["graph/nodes"] for r in final])),
+                    "seeds_reaching": len(hit),
+                    "env_steps_to_threshold_median": steps_of[med] if hit else "",
+                    "wall_s_to_threshold_median": clock.get(med, "") if hit else ""})
     return out
 
 

@@ -85,15 +85,25 @@ def benchmark_tables() -> list[str]:
         return []
     out = ["### Speed (from `benchmarks/rows*.jsonl`)", ""]
 
+    metrics = {"steps_per_s", "jit_s", "updates_per_s", "seed_updates_per_s", "flops_per_update",
+               "fraction_of_matmul", "matmul_tflops_f32", "jax_over_torch", "run_ms",
+               "env_steps_per_s", "share_learner", "share_physics", "share_planner_and_rest",
+               "startup_s", "barrier_and_merge_s", "wall_s", "edges"}
+
     def table(title, name, cols):
-        sel = [r for r in rows if r["name"] == name]
-        if not sel:
+        # A re-measured configuration replaces its older row (files are in time order).
+        latest = {}
+        for r in rows:
+            if r["name"] == name:
+                latest[(r["device_kind"],) + tuple(str(r.get(c)) for c in cols
+                                                    if c not in metrics)] = r
+        if not latest:
             return
-        out.extend([f"{title}", "", "| card | " + " | ".join(cols) + " |",
-                    "|---|" + "---|" * len(cols)])
-        for r in sel:
+        out.extend([f"{title}", "", "| card | " + " | ".join(cols) + " | commit |",
+                    "|---|" + "---|" * (len(cols) + 1)])
+        for r in latest.values():
             out.append(f"| {r['device_kind']} | " + " | ".join(str(r.get(c, "")) for c in cols)
-                       + " |")
+                       + f" | {r.get('git_sha', '')} |")
         out.append("")
 
     table("Env steps/s (random actions, compile apart):", "env_step",
@@ -110,7 +120,7 @@ def benchmark_tables() -> list[str]:
                          "FindPath + critic-sized weight refresh + refinement (ms):"),
                         ("find_path_networkx", "networkx shortest_path, same graph (ms):"),
                         ("find_path_scipy_dijkstra", "scipy dijkstra, same graph (ms):")):
-        table(title, name, ["capacity", "nodes", "seeds", "run_ms"])
+        table(title, name, ["capacity", "nodes", "seeds", "sweeps_per_check", "run_ms"])
     table("Training epoch end to end:", "train_epoch",
           ["env", "seeds", "num_envs", "env_steps_per_s", "jit_s", "share_learner",
            "share_physics", "share_planner_and_rest"])

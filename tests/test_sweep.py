@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from beag_jax.run import seed_keys
+from beag_jax import sweep
 from beag_jax.sweep import parse_grid, plan, replace_path
 from beag_jax.train import default_hparams, make_train
 from tests.test_train import _env, tiny
@@ -49,3 +50,24 @@ def test_traced_tau_n_equals_separately_compiled_configs():
             np.testing.assert_allclose(swept[k][i], m[k][0], rtol=1e-4, atol=1e-5, err_msg=k)
     assert swept["hp/tau_n"].tolist() == [0, 5]
     assert swept["graph/cut"][0] > swept["graph/cut"][1]  # the traced value took effect
+
+
+def test_summary_reports_steps_and_wall_clock_to_threshold():
+    def r(epoch, seed, success, tau_n=3):
+        return {"epoch": epoch, "seed": seed, "eval/success": success, "hp/tau_n": tau_n,
+                "train/env_steps": 1000.0 * epoch, "graph/nodes": 36.0}
+
+    # seed 0 solves at epoch 2, seed 1 at epoch 3, seed 2 never: median of the two = epoch 2.
+    rows = [r(1, 0, 0.5), r(2, 0, 0.9), r(3, 0, 1.0),
+            r(1, 1, 0.0), r(2, 1, 0.8), r(3, 1, 0.95),
+            r(1, 2, 0.0), r(2, 2, 0.0), r(3, 2, 0.1)]
+    rows += [dict(x, **{"hp/tau_n": 5, "eval/success": 0.0}) for x in rows]
+    clock = {1: 10.0, 2: 12.5, 3: 15.0}
+    out = sweep._summarise(rows, {"num_envs": 4}, ["tau_n"], clock)
+    by = {o["tau_n"]: o for o in out}
+    assert by[3]["seeds"] == 3 and by[3]["seeds_reaching"] == 2
+    assert by[3]["env_steps_to_threshold_median"] == 2000.0
+    assert by[3]["wall_s_to_threshold_median"] == 12.5
+    np.testing.assert_allclose(by[3]["eval_success_mean"], (1.0 + 0.95 + 0.1) / 3)
+    assert by[5]["seeds_reaching"] == 0 and by[5]["env_steps_to_threshold_median"] == ""
+    assert by[3]["num_envs"] == 4

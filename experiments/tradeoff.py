@@ -1,0 +1,134 @@
+"""Envs per seed x updates per env step x batch size -> env steps and wall-clock to 0.9 success.
+
+The released schedule (one env, one update per env step) cannot be parallelised within a seed;
+more envs per seed with fewer, larger updates can. This runs that grid as one `beag sweep`
+(`beag_jax.sweep.run_sweep`, common random numbers across combinations) and writes into OUT:
+summary.csv (the sweep's), tradeoff.md (the table the README shows) and tradeoff.png (mean
+success against env steps and against wall-clock, one line per combination).
+
+    python experiments/tradeoff.py --env point-maze-u --out results/tradeoff_point_maze_u
+    # on a GPU (experiments/gpu_train.sh style), AntMaze-U:
+    python experiments/tradeoff.py --env antmaze-u --seeds 3 --num-envs 16 64 128 \
+        --updates-per-env-step 1 0.25 --batch-size 1024 --out $OUT/tradeoff_antmaze_u
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import glob
+import json
+import os
+import sys
+
+import numpy as np
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+from beag_jax.logs import read_rows  # noqa: E402
+from beag_jax.sweep import SUCCESS_THRESHOLD  # noqa: E402
+
+COLS = ("num_envs", "updates_per_env_step", "batch_size")
+
+
+def parse_args(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--env", default="point-maze-u")
+    ap.add_argument("--preset", default="paper")
+    ap.add_argument("--seeds", type=int, default=3)
+    ap.add_argument("--num-envs", type=int, nargs="+", default=[1, 4, 16])
+    ap.add_argument("--updates-per-env-step", type=float, nargs="+", default=[1.0, 0.25])
+    ap.add_argument("--batch-size", type=int, nargs="+", default=[256])
+    ap.add_argument("--steps", type=int, default=None, help="env steps per seed (preset's)")
+    ap.add_argument("--time-budget-s", type=float, default=None, help="per combination")
+    ap.add_argument("--out", required=True)
+    ap.add_argument("--report-only", action="store_true", help="re-read OUT, train nothing")
+    return ap.parse_args(argv)
+
+
+def run(a) -> None:
+    import dataclasses
+
+    from beag_jax.config import get_preset
+    from beag_jax.run import make_env
+    from beag_jax.sweep import run_sweep
+
+    import envs
+
+    cfg = get_preset(a.preset, a.env, envs.make(a.env))
+    if a.steps is not None:
+        cfg = dataclasses.replace(cfg, total_env_steps=a.steps)
+    cfg.validate(make_env(cfg))
+    grid = {"num_envs": [str(v) for v in a.num_envs],
+            "updates_per_env_step": [str(v) for v in a.updates_per_env_step],
+            "batch_size": [str(v) for v in a.batch_size]}
+    run_sweep(cfg, a.out, grid, list(range(a.seeds)), time_budget_s=a.time_budget_s,
+              save_checkpoints=False, progress=False)
+
+
+def curves(run_dir: str):
+    rows = read_rows(run_dir)
+    info = json.load(open(os.path.join(run_dir, "run_info.json")))
+    epochs = sorted({r["epoch"] for r in rows})
+    steps = [np.mean([r["train/env_steps"] for r in rows if r["epoch"] == e]) for e in epochs]
+    succ = [np.mean([r["eval/success"] for r in rows if r["epoch"] == e]) for e in epochs]
+    wall = np.cumsum(info["epoch_s"][: len(epochs)]) + info["init_s_incl_compile_and_warmup"]
+    return np.array(steps), np.array(succ), wall, info
+
+
+def report(out: str) -> str:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    with open(os.path.join(out, "summary.csv")) as f:
+        summary = list(csv.DictReader(f))
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(10, 3.8), sharey=True)
+    card = None
+    for s in summary:
+        name = ",".join(f"{k}={s[k]}" for k in COLS)
+        run_dir = os.path.join(out, name)
+        if not os.path.isdir(run_dir):
+            run_dir = next(iter(glob.glob(os.path.join(out, f"*{name}*"))), run_dir)
+        steps, succ, wall, info = curves(run_dir)
+        card = info["device"]
+        label = f"envs {s['num_envs']}, upd/step {s['updates_per_env_step']}, B {s['batch_size']}"
+        ax1.plot(steps, succ, label=label)
+        ax2.plot(wall, succ, label=label)
+    ax1.set_xlabel("env steps per seed")
+    ax2.set_xlabel(f"wall-clock s ({card}, compile included)")
+    ax1.set_ylabel(f"eval success (mean of {summary[0]['seeds']} seeds)")
+    for ax in (ax1, ax2):
+        ax.axhline(SUCCESS_THRESHOLD, color="k", lw=0.6, ls=":")
+        ax.grid(alpha=0.3)
+    ax2.legend(fontsize=7, loc="lower right")
+    fig.tight_layout()
+    fig.savefig(os.path.join(out, "tradeoff.png"), dpi=110)
+    plt.close(fig)
+
+    head = ("| envs per seed | updates per env step | batch | seeds reaching "
+            f"{SUCCESS_THRESHOLD} | env steps to {SUCCESS_THRESHOLD} (median) | wall-clock s to "
+            f"{SUCCESS_THRESHOLD} (median) | final success | env steps run |")
+    lines = [head, "|---|---|---|---|---|---|---|---|"]
+    for s in summary:
+        lines.append(
+            f"| {s['num_envs']} | {s['updates_per_env_step']} | {s['batch_size']} | "
+            f"{s['seeds_reaching']}/{s['seeds']} | {s['env_steps_to_threshold_median'] or '-'} | "
+            f"{s['wall_s_to_threshold_median'] or '-'} | "
+            f"{float(s['eval_success_mean']):.2f} ± {float(s['eval_success_std']):.2f} | "
+            f"{int(float(s['env_steps']))} |")
+    text = "\n".join(lines) + "\n"
+    with open(os.path.join(out, "tradeoff.md"), "w") as f:
+        f.write(f"card: {card}\n\n" + text)
+    return text
+
+
+def main(argv=None):
+    a = parse_args(argv)
+    if not a.report_only:
+        run(a)
+    print(report(a.out))
+
+
+if __name__ == "__main__":
+    main()
