@@ -237,7 +237,7 @@ def _train_seeds(cfg: TrainConfig, run_dir: str, seed_list: list[int],
 
         bar = tqdm(total=trainer.num_epochs, initial=start_epoch, unit="epoch",
                    desc=f"{cfg.env} x{len(seed_list)} seeds")
-    compile_s, stopped, epoch_s = 0.0, False, []
+    compile_s, stopped, epoch_s, early = 0.0, False, [], None
     epochs_done = start_epoch
     for ep in range(start_epoch, last):
         t_ep = time.time()
@@ -271,9 +271,10 @@ def _train_seeds(cfg: TrainConfig, run_dir: str, seed_list: list[int],
         if nonfinite and cfg.stop_on_nonfinite:
             print(f"stopping: non-finite learner loss at epoch {epochs_done}; data and "
                   f"checkpoint kept in {run_dir}")
-            stopped = True
+            stopped, early = True, "non-finite learner loss"
             break
         if out_of_time:
+            early = f"time budget of {time_budget_s:.0f} s (time_budget_s)"
             print(f"stopping: time budget of {time_budget_s:.0f}s used after epoch {epochs_done}")
             break
     if bar is not None:
@@ -288,7 +289,7 @@ def _train_seeds(cfg: TrainConfig, run_dir: str, seed_list: list[int],
             "init_s_incl_compile_and_warmup": round(init_s, 1), "epoch_s": epoch_s,
             "steps_per_epoch_per_seed": trainer.steps_per_epoch,
             "epochs_done": epochs_done, "seeds": seed_list, "resumed": resume,
-            "stopped_on_nonfinite": stopped}
+            "stopped_on_nonfinite": stopped, "stopped_early_reason": early}
     with open(os.path.join(run_dir, "run_info.json"), "w") as f:
         json.dump(info, f, indent=2)
     return result

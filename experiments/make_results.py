@@ -66,9 +66,16 @@ def summarize(run_dir: str) -> str:
         f"- graph at the end (seed mean): {np.mean([r['graph/nodes'] for r in last]):.0f} "
         f"nodes, {np.mean([r['graph/cut'] for r in last]):.0f} cut, "
         f"{np.mean([r['graph/reached_nodes'] for r in last]):.0f} reached, "
-        f"{np.mean([r['graph/refinements'] for r in last]):.0f} refinements",
-        "",
+        f"{np.mean([r['graph/refinements'] for r in last]):.1f} refinements",
     ]
+    if len(info.get("epoch_s", [])) > 1:  # steady-state speed: epochs after the compiling one
+        steady = float(np.median(info["epoch_s"][1:]))
+        total = info["steps_per_epoch_per_seed"] * len(meta["seeds"])
+        lines.append(f"- speed after compilation: {steady:.1f} s per epoch of {total:,} env steps "
+                     f"summed over seeds = {total / steady:,.0f} env steps/s")
+    if info.get("stopped_early_reason"):
+        lines.append(f"- stopped early: {info['stopped_early_reason']}")
+    lines.append("")
     for png in ("success.png", "graph.png", "attempts.png"):
         if os.path.exists(os.path.join(run_dir, png)):
             lines.append(f"![{name} {png}]({rel}/{png})")
