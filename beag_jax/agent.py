@@ -94,7 +94,12 @@ def make_agent(cfg: AgentConfig, env) -> Agent:
             steps=jnp.zeros((), jnp.int32),
         )
 
-    def update(state: AgentState, batch: losses.Transition, key: jax.Array):
+    def update(state: AgentState, batch: losses.Transition, key: jax.Array,
+               update_actor: bool | None = None):
+        """One TD3 step. `update_actor`: None = the delayed rule on the step count (the actor
+        grads are computed every step and applied every `actor_update_every`-th, because under
+        vmap the count is traced); a static True/False is decided at trace time, so False
+        skips the actor's forward and backward passes entirely (see train.py's `learn`)."""
         (c_loss, c_metrics), c_grads = jax.value_and_grad(losses.critic_loss, has_aux=True)(
             state.critic, state.target_actor, state.target_critic, batch, key, nets,
             cfg.gamma, cfg.clip_return, cfg.target_noise,
@@ -102,17 +107,21 @@ def make_agent(cfg: AgentConfig, env) -> Agent:
         c_updates, critic_opt_state = critic_opt.update(c_grads, state.critic_opt)
         critic = optax.apply_updates(state.critic, c_updates)
 
-        # Delayed actor update (every `actor_update_every` steps), on the same batch.
-        (a_loss, a_metrics), a_grads = jax.value_and_grad(losses.actor_loss, has_aux=True)(
-            state.actor, critic, batch, nets, cfg.gamma, cfg.action_l2, a_max
-        )
-        a_updates, new_actor_opt = actor_opt.update(a_grads, state.actor_opt)
-        do_actor = (state.steps % cfg.actor_update_every) == 0
-        pick = lambda new, old: jax.tree.map(  # noqa: E731
-            lambda n, o: jnp.where(do_actor, n, o), new, old
-        )
-        actor = pick(optax.apply_updates(state.actor, a_updates), state.actor)
-        actor_opt_state = pick(new_actor_opt, state.actor_opt)
+        if update_actor is False:
+            actor, actor_opt_state, a_loss, a_metrics = state.actor, state.actor_opt, 0.0, {}
+        else:
+            # Delayed actor update (every `actor_update_every` steps), on the same batch.
+            (a_loss, a_metrics), a_grads = jax.value_and_grad(losses.actor_loss, has_aux=True)(
+                state.actor, critic, batch, nets, cfg.gamma, cfg.action_l2, a_max
+            )
+            a_updates, new_actor_opt = actor_opt.update(a_grads, state.actor_opt)
+            do_actor = (True if update_actor else
+                        (state.steps % cfg.actor_update_every) == 0)
+            pick = lambda new, old: jax.tree.map(  # noqa: E731
+                lambda n, o: jnp.where(do_actor, n, o), new, old
+            )
+            actor = pick(optax.apply_updates(state.actor, a_updates), state.actor)
+            actor_opt_state = pick(new_actor_opt, state.actor_opt)
 
         steps = state.steps + 1
         do_target = (steps % cfg.target_update_every) == 0

@@ -153,6 +153,7 @@ def make_train(cfg: TrainConfig, env) -> Trainer:
     a_max = float(env.action_max)
     refine = G.make_refine(cfg.graph, lo, hi)
     n_updates = cfg.updates_per_vector_step
+    every = cfg.agent.actor_update_every
     num_epochs = cfg.num_epochs(env)
     goal_setting_random = cfg.goal_setting == "random"
     eval_thr = float(env.eval_success_threshold)
@@ -258,16 +259,29 @@ def make_train(cfg: TrainConfig, env) -> Trainer:
         return tracker, reached, timeout
 
     def learn(ts: TrainState, key):
-        def one(carry, key_u):
-            agent_state = carry
+        def one(agent_state, key_u, update_actor=None):
             key_s, key_l = jax.random.split(key_u)
             batch = B.sample(cfg.buffer, ts.buffer, key_s, cfg.batch_size, env.reward_threshold)
-            agent_state, metrics = agent.update(agent_state, batch, key_l)
-            return agent_state, metrics
+            return agent.update(agent_state, batch, key_l, update_actor)
+
+        def block(agent_state, keys):
+            # One actor step per `every` critic steps, decided at trace time: the skipped
+            # actor passes cost nothing (TD3's delay, same steps and keys as `one`).
+            ms = []
+            for j in range(every):
+                agent_state, m = one(agent_state, keys[j], update_actor=j == 0)
+                ms.append(m)
+            return agent_state, {k: jnp.mean(jnp.stack([m[k] for m in ms if k in m]))
+                                 for k in ms[0]}
 
         if n_updates == 0:
             return ts, {}
-        agent_state, metrics = jax.lax.scan(one, ts.agent, jax.random.split(key, n_updates))
+        keys = jax.random.split(key, n_updates)
+        if n_updates % every == 0:  # every block starts on an actor step (steps % every == 0)
+            agent_state, metrics = jax.lax.scan(block, ts.agent,
+                                                keys.reshape(-1, every, *keys.shape[1:]))
+        else:
+            agent_state, metrics = jax.lax.scan(one, ts.agent, keys)
         return ts.replace(agent=agent_state), jax.tree.map(jnp.mean, metrics)
 
     def train_step(carry, t):

@@ -75,7 +75,8 @@ def main():
             rows.append(row("find_path", capacity=cap, nodes=n0, seeds=s, sweeps_per_check=sw,
                             jit_s=round(c1 - r1, 3), run_ms=round(r1 * 1e3, 3)))
             rows.append(row("find_path_with_weights_and_refine", capacity=cap, nodes=n0,
-                            seeds=s, sweeps_per_check=sw, edges=int(np.sum(np.asarray(gs.neighbors) >= 0)),
+                            seeds=s, sweeps_per_check=sw,
+                            edges=int(np.sum(np.asarray(gs.neighbors) >= 0)),
                             jit_s=round(c2 - r2, 3), run_ms=round(r2 * 1e3, 3)))
             emit(rows[-2:], a.out)
         if a.reference:

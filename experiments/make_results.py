@@ -150,6 +150,11 @@ def main():
     if missing:
         body += ["Not measured yet (no result directory under results/): " + "; ".join(missing)
                  + ". `experiments/gpu_train.sh` runs them through the device tool.", ""]
+    for table in sorted(glob.glob(os.path.join(ROOT, "results", "*", "tradeoff.md"))):
+        d = os.path.dirname(table)
+        body += [f"### Throughput trade-off ({os.path.basename(d)}, `experiments/tradeoff.py`)", "",
+                 open(table).read().strip(), "",
+                 f"![tradeoff]({os.path.relpath(os.path.join(d, 'tradeoff.png'), ROOT)})", ""]
     oracle = os.path.join(ROOT, "results", "oracle")
     if os.path.isdir(oracle):
         body.append("### The planner alone (oracle agent, `experiments/oracle_figure2.py`, CPU)")

@@ -48,11 +48,10 @@ def parse_args(argv=None):
 def run(a) -> None:
     import dataclasses
 
+    import envs
     from beag_jax.config import get_preset
     from beag_jax.run import make_env
     from beag_jax.sweep import run_sweep
-
-    import envs
 
     cfg = get_preset(a.preset, a.env, envs.make(a.env))
     if a.steps is not None:

@@ -165,6 +165,30 @@ def test_vmap_update_equals_per_seed_updates(point_env, key):
     assert int(out.steps[0]) == 2
 
 
+def test_static_actor_schedule_equals_the_delayed_rule(point_env, key):
+    """train.py's blocks (actor on the first of every 2 steps, decided at trace time) give the
+    same parameters as the traced `steps % actor_update_every` rule, and a skipped actor step
+    leaves the actor and its optimiser untouched."""
+    cfg = AgentConfig(networks=dataclasses.replace(AgentConfig().networks, hidden=(32, 32)))
+    agent = make_agent(cfg, point_env)
+    batches = [_batch(k, point_env) for k in jax.random.split(key, 4)]
+    keys = jax.random.split(jax.random.key(2), 4)
+    rule = static = agent.init(key)
+    for i in range(4):
+        rule, _ = jax.jit(agent.update)(rule, batches[i], keys[i])
+        before = static
+        static, m = jax.jit(agent.update, static_argnums=3)(static, batches[i], keys[i],
+                                                             i % 2 == 0)
+        if i % 2:
+            assert "actor/loss" not in m
+            for a, b in zip(jax.tree.leaves((before.actor, before.actor_opt)),
+                            jax.tree.leaves((static.actor, static.actor_opt)), strict=True):
+                np.testing.assert_array_equal(a, b)
+    for a, b in zip(jax.tree.leaves(rule), jax.tree.leaves(static), strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6)
+    assert int(static.steps) == 4
+
+
 def test_nonfinite_loss_is_reported_and_not_applied(point_env, key):
     agent = make_agent(AgentConfig(), point_env)
     s = agent.init(key)

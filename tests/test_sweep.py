@@ -7,8 +7,8 @@ import jax
 import numpy as np
 import pytest
 
-from beag_jax.run import seed_keys
 from beag_jax import sweep
+from beag_jax.run import seed_keys
 from beag_jax.sweep import parse_grid, plan, replace_path
 from beag_jax.train import default_hparams, make_train
 from tests.test_train import _env, tiny

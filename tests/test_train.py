@@ -287,10 +287,17 @@ def test_bounded_replanning_serves_highest_priority_first():
 
 
 def test_capped_replanning_trains(compiled):
-    """A cap below num_envs compiles, keeps shapes and gives finite metrics."""
+    """A cap below num_envs compiles, keeps shapes and gives finite metrics; with 2 updates per
+    vector step the learner runs in static actor/critic blocks (train.py's `learn`)."""
     cfg = tiny(num_envs=4, episodes_per_epoch=4, max_replans_per_step=1)
+    assert cfg.updates_per_vector_step % cfg.agent.actor_update_every == 0
     tr = make_train(cfg, _env(cfg))
     state = jax.jit(jax.vmap(tr.init))(seed_keys(0, [0]))
-    _, m = jax.jit(jax.vmap(tr.epoch))(state)
+    new, m = jax.jit(jax.vmap(tr.epoch))(state)
+    done = int(new.agent.steps[0]) - int(state.agent.steps[0])
+    assert done == tr.steps_per_epoch // cfg.num_envs * cfg.updates_per_vector_step
+    actor_before, actor_after = (jax.tree.leaves(x.agent.actor)[0] for x in (state, new))
+    assert not np.allclose(actor_before, actor_after)
+    assert np.isfinite(np.asarray(m["actor/loss"])).all()
     assert np.isfinite(np.asarray(m["eval/final_dist"])).all()
     assert int(m["train/waypoints_reached"][0]) + int(m["train/waypoint_timeouts"][0]) > 0
