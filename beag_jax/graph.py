@@ -456,17 +456,18 @@ def costs_to_go(
       only on strict improvement, so it never forms a cycle, zero-weight cycles included.
     """
     n, d = neighbors.shape
-    # Slot-major (D, N) so that each slot's min is an elementwise op over all nodes: XLA fuses
-    # the D-way unrolled compare into one vector loop, about 2x faster on CPU than argmin.
+    # Slot-major (D, N): the min over slots is a reduction over the leading axis, and the
+    # chosen slot (the first attaining the min: deterministic ties) an elementwise select chain
+    # that XLA fuses into one vector loop; about 2x faster on CPU than argmin over (N, D).
     nbs = jnp.maximum(neighbors, 0).T
     weights = jnp.where(neighbors >= 0, weights, jnp.inf).T
 
     def sweep(cost, succ):
         cand = weights + cost[nbs]  # (D, N)
-        best, step = cand[0], nbs[0]
-        for j in range(1, d):  # first slot wins ties: deterministic
-            better = cand[j] < best
-            best, step = jnp.where(better, cand[j], best), jnp.where(better, nbs[j], step)
+        best = jnp.min(cand, axis=0)
+        step = nbs[d - 1]
+        for j in range(d - 2, -1, -1):
+            step = jnp.where(cand[j] == best, nbs[j], step)
         improved = best < cost
         return jnp.where(improved, best, cost), jnp.where(improved, step, succ)
 

@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import argparse
 import csv
-import glob
 import json
 import os
 import sys
@@ -37,7 +36,7 @@ def parse_args(argv=None):
     ap.add_argument("--seeds", type=int, default=3)
     ap.add_argument("--num-envs", type=int, nargs="+", default=[1, 4, 16])
     ap.add_argument("--updates-per-env-step", type=float, nargs="+", default=[1.0, 0.25])
-    ap.add_argument("--batch-size", type=int, nargs="+", default=[256])
+    ap.add_argument("--batch-size", type=int, nargs="+", default=[256, 1024])
     ap.add_argument("--steps", type=int, default=None, help="env steps per seed (preset's)")
     ap.add_argument("--time-budget-s", type=float, default=None, help="per combination")
     ap.add_argument("--out", required=True)
@@ -86,11 +85,9 @@ def report(out: str) -> str:
     card = None
     for s in summary:
         name = ",".join(f"{k}={s[k]}" for k in COLS)
-        run_dir = os.path.join(out, name)
-        if not os.path.isdir(run_dir):
-            run_dir = next(iter(glob.glob(os.path.join(out, f"*{name}*"))), run_dir)
-        steps, succ, wall, info = curves(run_dir)
-        card = info["device"]
+        steps, succ, wall, info = curves(os.path.join(out, name))
+        card = (f"CPU ({info.get('cpu_count')} cores)" if info["platform"] == "cpu"
+                else info["device"])
         label = f"envs {s['num_envs']}, upd/step {s['updates_per_env_step']}, B {s['batch_size']}"
         ax1.plot(steps, succ, label=label)
         ax2.plot(wall, succ, label=label)
@@ -109,11 +106,16 @@ def report(out: str) -> str:
             f"{SUCCESS_THRESHOLD} | env steps to {SUCCESS_THRESHOLD} (median) | wall-clock s to "
             f"{SUCCESS_THRESHOLD} (median) | final success | env steps run |")
     lines = [head, "|---|---|---|---|---|---|---|---|"]
+
+    def num(text, fmt):
+        return format(float(text), fmt) if text else "-"
+
     for s in summary:
         lines.append(
             f"| {s['num_envs']} | {s['updates_per_env_step']} | {s['batch_size']} | "
-            f"{s['seeds_reaching']}/{s['seeds']} | {s['env_steps_to_threshold_median'] or '-'} | "
-            f"{s['wall_s_to_threshold_median'] or '-'} | "
+            f"{s['seeds_reaching']}/{s['seeds']} | "
+            f"{num(s['env_steps_to_threshold_median'], ',.0f')} | "
+            f"{num(s['wall_s_to_threshold_median'], '.0f')} | "
             f"{float(s['eval_success_mean']):.2f} ± {float(s['eval_success_std']):.2f} | "
             f"{int(float(s['env_steps']))} |")
     text = "\n".join(lines) + "\n"
