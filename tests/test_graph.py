@@ -104,25 +104,34 @@ def _scipy_reference(neighbors, weights, source):
 
 
 _sp_jit = jax.jit(G.shortest_paths)
+_ctg_jit = jax.jit(G.costs_to_go, static_argnums=3)
 
-
-@settings(max_examples=60, deadline=None)
-@given(
+RANDOM_GRAPHS = dict(
     seed=st.integers(0, 10_000),
     n=st.integers(1, 40),
     d=st.integers(1, 6),
     p_edge=st.floats(0.0, 1.0),
     zero_frac=st.sampled_from([0.0, 0.3, 1.0]),
 )
-def test_shortest_paths_agree_with_scipy(seed, n, d, p_edge, zero_frac):
+PAD_N, PAD_D = 40, 6
+
+
+def _padded_random_graph(seed, n, d, p_edge, zero_frac):
+    """A random graph, and the same padded to (PAD_N, PAD_D) so that the kernels compile once
+    (padding is part of the test)."""
     rng = np.random.default_rng(seed)
     d = min(d, n)
     neighbors, weights = _random_graph(rng, n, d, p_edge, zero_frac)
-    # Pad every graph to one shape so the kernel compiles once (padding is part of the test).
-    pad_n, pad_d = 40, 6
-    nb = -np.ones((pad_n, pad_d), np.int32)
-    wt = np.full((pad_n, pad_d), np.inf, np.float32)
+    nb = -np.ones((PAD_N, PAD_D), np.int32)
+    wt = np.full((PAD_N, PAD_D), np.inf, np.float32)
     nb[:n, :d], wt[:n, :d] = neighbors, weights
+    return rng, d, neighbors, weights, nb, wt
+
+
+@settings(max_examples=60, deadline=None)
+@given(**RANDOM_GRAPHS)
+def test_shortest_paths_agree_with_scipy(seed, n, d, p_edge, zero_frac):
+    rng, d, neighbors, weights, nb, wt = _padded_random_graph(seed, n, d, p_edge, zero_frac)
     source = int(rng.integers(n))
     dist, parent = _sp_jit(jnp.asarray(nb), jnp.asarray(wt), jnp.int32(source))
     dist, parent = np.asarray(dist)[:n], np.asarray(parent)[:n]
@@ -134,7 +143,7 @@ def test_shortest_paths_agree_with_scipy(seed, n, d, p_edge, zero_frac):
             assert parent[v] == -1
             continue
         u = parent[v]  # the parent edge is on a shortest path ...
-        cands = [wt[u, j] for j in range(pad_d) if nb[u, j] == v]
+        cands = [wt[u, j] for j in range(PAD_D) if nb[u, j] == v]
         assert np.isclose(dist[u] + min(cands), dist[v], rtol=1e-5, atol=1e-4)
         seen, x = set(), v  # ... and parents lead back to the source without a cycle
         while x != source:
@@ -143,29 +152,14 @@ def test_shortest_paths_agree_with_scipy(seed, n, d, p_edge, zero_frac):
             x = parent[x]
 
 
-_ctg_jit = jax.jit(G.costs_to_go, static_argnums=3)
-
-
 @settings(max_examples=60, deadline=None)
-@given(
-    seed=st.integers(0, 10_000),
-    n=st.integers(1, 40),
-    d=st.integers(1, 6),
-    p_edge=st.floats(0.0, 1.0),
-    zero_frac=st.sampled_from([0.0, 0.3, 1.0]),
-    sweeps=st.sampled_from([1, 3]),
-)
+@given(**RANDOM_GRAPHS, sweeps=st.sampled_from([1, 3]))
 def test_costs_to_go_agree_with_scipy_on_the_reversed_graph(seed, n, d, p_edge, zero_frac,
                                                              sweeps):
-    rng = np.random.default_rng(seed)
-    d = min(d, n)
-    neighbors, weights = _random_graph(rng, n, d, p_edge, zero_frac)
+    rng, d, neighbors, weights, nb, wt = _padded_random_graph(seed, n, d, p_edge, zero_frac)
     exit_cost = np.where(rng.random(n) < 0.3, rng.uniform(0, 5, n), np.inf).astype(np.float32)
-    pad_n, pad_d = 40, 6
-    nb = -np.ones((pad_n, pad_d), np.int32)
-    wt = np.full((pad_n, pad_d), np.inf, np.float32)
-    ex = np.full(pad_n, np.inf, np.float32)
-    nb[:n, :d], wt[:n, :d], ex[:n] = neighbors, weights, exit_cost
+    ex = np.full(PAD_N, np.inf, np.float32)
+    ex[:n] = exit_cost
     cost, succ = _ctg_jit(jnp.asarray(nb), jnp.asarray(wt), jnp.asarray(ex), sweeps)
     cost, succ = np.asarray(cost)[:n], np.asarray(succ)[:n]
     # Reference: reverse every edge, add a super-source n -> v priced exit_cost(v).
@@ -191,7 +185,7 @@ def test_costs_to_go_agree_with_scipy_on_the_reversed_graph(seed, n, d, p_edge, 
         while succ[x] >= 0:
             assert x not in seen
             seen.add(x)
-            step = min(wt[x, j] for j in range(pad_d) if nb[x, j] == succ[x])
+            step = min(wt[x, j] for j in range(PAD_D) if nb[x, j] == succ[x])
             assert np.isclose(step + cost[succ[x]], cost[x], rtol=1e-5, atol=1e-4)
             x = succ[x]
         assert np.isclose(exit_cost[x], cost[x], rtol=1e-5, atol=1e-4)
