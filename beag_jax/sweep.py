@@ -120,7 +120,7 @@ def run_sweep(cfg: TrainConfig, out: str, grid: dict[str, list[str]], seeds: lis
     for name, run_cfg, row_seeds, hparams, fixed in runs:
         res = train_run(run_cfg, os.path.join(out, name), row_seeds, hparams=hparams,
                         **train_kw)
-        summary += _summarise(res.rows, fixed, list(hparams), _epoch_clock(res.run_dir))
+        summary += summarise_run(res.run_dir, fixed, list(hparams))
     path = os.path.join(out, "summary.csv")
     with open(path, "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=list(summary[0]))
@@ -133,6 +133,13 @@ def _env(cfg):
     from beag_jax.run import make_env
 
     return make_env(cfg)
+
+
+def summarise_run(run_dir: str, fixed: dict, traced: list[str] = ()) -> list[dict]:
+    """summary.csv's rows for one finished run directory: one per traced combination."""
+    from beag_jax.logs import read_rows
+
+    return _summarise(read_rows(run_dir), fixed, list(traced), _epoch_clock(run_dir))
 
 
 def _epoch_clock(run_dir: str) -> dict[int, float]:
@@ -180,4 +187,4 @@ def _summarise(rows: list[dict], fixed: dict, traced: list[str],
     return out
 
 
-__all__ = ["parse_grid", "plan", "replace_path", "run_sweep"]
+__all__ = ["parse_grid", "plan", "replace_path", "run_sweep", "summarise_run"]

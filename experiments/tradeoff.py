@@ -1,15 +1,16 @@
 """Envs per seed x updates per env step x batch size -> env steps and wall-clock to 0.9 success.
 
 The released schedule (one env, one update per env step) cannot be parallelised within a seed;
-more envs per seed with fewer, larger updates can. This runs that grid as one `beag sweep`
-(`beag_jax.sweep.run_sweep`, common random numbers across combinations) and writes into OUT:
-summary.csv (the sweep's), tradeoff.md (the table the README shows) and tradeoff.png (mean
-success against env steps and against wall-clock, one line per combination).
+more envs per seed with fewer, larger updates can. Each combination ENVS:UPDATES:BATCH is one
+run directory OUT/<combination>/ (seed i has the same key in every combination; a finished
+one is kept, not retrained). Written into OUT: summary.csv (`beag sweep`'s columns,
+`beag_jax.sweep.summarise_run`), tradeoff.md (the table the README shows) and
+tradeoff.png (mean success against env steps and against wall-clock, one line each).
 
     python experiments/tradeoff.py --env point-maze-u --out results/tradeoff_point_maze_u
     # on a GPU (experiments/gpu_train.sh style), AntMaze-U:
-    python experiments/tradeoff.py --env antmaze-u --seeds 3 --num-envs 16 64 128 \
-        --updates-per-env-step 1 0.25 --batch-size 1024 --out $OUT/tradeoff_antmaze_u
+    python experiments/tradeoff.py --env antmaze-u --seeds 3 \
+        --combos 32:1:1024 128:0.5:1024 128:0.125:4096 --out $OUT/tradeoff_antmaze_u
 """
 
 from __future__ import annotations
@@ -27,6 +28,20 @@ from beag_jax.logs import read_rows  # noqa: E402
 from beag_jax.sweep import SUCCESS_THRESHOLD  # noqa: E402
 
 COLS = ("num_envs", "updates_per_env_step", "batch_size")
+# The released schedule's neighbours on the toy maze: more envs, and fewer updates with the same
+# (updates x batch) samples per env step.
+DEFAULT_COMBOS = [(1, 1.0, 256), (4, 1.0, 256), (16, 1.0, 256), (4, 0.25, 256),
+                  (16, 0.25, 256), (4, 0.25, 1024), (16, 0.25, 1024)]
+
+
+def _combo(text: str) -> tuple[int, float, int]:
+    try:
+        envs_, upd, batch = text.split(":")
+        return int(envs_), float(upd), int(batch)
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"--combos {text!r}; expected ENVS:UPDATES_PER_ENV_STEP:BATCH, e.g. 4:0.25:1024"
+        ) from None
 
 
 def parse_args(argv=None):
@@ -34,9 +49,8 @@ def parse_args(argv=None):
     ap.add_argument("--env", default="point-maze-u")
     ap.add_argument("--preset", default="paper")
     ap.add_argument("--seeds", type=int, default=3)
-    ap.add_argument("--num-envs", type=int, nargs="+", default=[1, 4, 16])
-    ap.add_argument("--updates-per-env-step", type=float, nargs="+", default=[1.0, 0.25])
-    ap.add_argument("--batch-size", type=int, nargs="+", default=[256, 1024])
+    ap.add_argument("--combos", nargs="+", type=_combo, default=DEFAULT_COMBOS,
+                    help="ENVS:UPDATES_PER_ENV_STEP:BATCH, e.g. 4:0.25:1024")
     ap.add_argument("--steps", type=int, default=None, help="env steps per seed (preset's)")
     ap.add_argument("--time-budget-s", type=float, default=None, help="per combination")
     ap.add_argument("--out", required=True)
@@ -49,18 +63,29 @@ def run(a) -> None:
 
     import envs
     from beag_jax.config import get_preset
-    from beag_jax.run import make_env
-    from beag_jax.sweep import run_sweep
+    from beag_jax.run import make_env, train_run
+    from beag_jax.sweep import summarise_run
 
     cfg = get_preset(a.preset, a.env, envs.make(a.env))
     if a.steps is not None:
         cfg = dataclasses.replace(cfg, total_env_steps=a.steps)
-    cfg.validate(make_env(cfg))
-    grid = {"num_envs": [str(v) for v in a.num_envs],
-            "updates_per_env_step": [str(v) for v in a.updates_per_env_step],
-            "batch_size": [str(v) for v in a.batch_size]}
-    run_sweep(cfg, a.out, grid, list(range(a.seeds)), time_budget_s=a.time_budget_s,
-              save_checkpoints=False, progress=False)
+    runs = []
+    for num_envs, upd, batch in a.combos:  # refuse any bad combination before training any
+        fixed = {"num_envs": num_envs, "updates_per_env_step": upd, "batch_size": batch}
+        combo = dataclasses.replace(cfg, **fixed)
+        combo.validate(make_env(combo))
+        runs.append((fixed, combo, os.path.join(a.out, ",".join(f"{k}={v}"
+                                                                for k, v in fixed.items()))))
+    summary = []
+    for fixed, combo, run_dir in runs:
+        if not os.path.exists(os.path.join(run_dir, "run_info.json")):  # else: finished, kept
+            train_run(combo, run_dir, list(range(a.seeds)), time_budget_s=a.time_budget_s,
+                      save_checkpoints=False, progress=False)
+        summary += summarise_run(run_dir, fixed)
+    with open(os.path.join(a.out, "summary.csv"), "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(summary[0]))
+        w.writeheader()
+        w.writerows(summary)
 
 
 def curves(run_dir: str):

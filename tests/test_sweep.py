@@ -71,3 +71,24 @@ def test_summary_reports_steps_and_wall_clock_to_threshold():
     np.testing.assert_allclose(by[3]["eval_success_mean"], (1.0 + 0.95 + 0.1) / 3)
     assert by[5]["seeds_reaching"] == 0 and by[5]["env_steps_to_threshold_median"] == ""
     assert by[3]["num_envs"] == 4
+
+
+def test_run_sweep_writes_one_run_per_static_value_and_a_summary(tmp_path):
+    """`beag sweep`'s engine: the static field gives one run directory per value, the traced one
+    rows inside each run, and summary.csv one row per combination with the trade-off columns."""
+    import csv
+
+    cfg = tiny()
+    path = sweep.run_sweep(cfg, str(tmp_path), parse_grid(["tau_n=1,3", "batch_size=16,32"]),
+                           [0], max_epochs=1, save_checkpoints=False, progress=False)
+    runs = sorted(p.name for p in tmp_path.iterdir() if p.is_dir())
+    assert runs == ["batch_size=16", "batch_size=32"]
+    with open(path) as f:
+        rows = list(csv.DictReader(f))
+    assert sorted((r["batch_size"], r["tau_n"]) for r in rows) == [
+        ("16", "1"), ("16", "3"), ("32", "1"), ("32", "3")]
+    for r in rows:
+        assert r["seeds"] == "1" and r["epoch"] == "1"
+        assert 0.0 <= float(r["eval_success_mean"]) <= 1.0
+        assert int(r["seeds_reaching"]) in (0, 1)
+        assert ("wall_s_to_threshold_median" in r) and ("env_steps_to_threshold_median" in r)
