@@ -53,6 +53,10 @@ def main():
         start, goal = jnp.asarray(lo + 0.3), jnp.asarray(hi - 1.3)
         refine = G.make_refine(cfg, lo, hi)
         gs = gs.replace(cut=gs.cut.at[n0 // 2].set(True))
+        fp_auto = P.make_find_path(P.PlannerConfig(direct_radius=1.0), G.euclidean_distance)
+
+        def find_only_1(g, fp=fp_auto):
+            return fp(g, start, goal, jnp.zeros(cap, bool)).cost
         for sweeps, s in itertools.product(a.sweeps, a.seeds):
             pcfg = P.PlannerConfig(direct_radius=1.0, sweeps_per_check=sweeps or None)
             fp_euc = P.make_find_path(pcfg, G.euclidean_distance)
@@ -90,19 +94,29 @@ def main():
             graph.add_weighted_edges_from(zip(rr.tolist(), nb[rr, cc].tolist(),
                                               w[rr, cc].tolist(), strict=True))
             src, dst = 0, n0 - 1
-            t0 = time.perf_counter()
-            for _ in range(20):
-                nx.shortest_path(graph, src, dst, weight="weight")
-            nx_ms = (time.perf_counter() - t0) / 20 * 1e3
             mat = sp.csr_matrix((w[rr, cc], (rr, nb[rr, cc])), shape=(cap, cap))
-            t0 = time.perf_counter()
-            for _ in range(20):
+            # This CPU's speed drifts by up to 2x over minutes, so the three are timed
+            # interleaved, call by call, and each row carries the ratio from the same window.
+            one = jax.jit(find_only_1)
+            jax.block_until_ready(one(gs))
+            t_jax, t_nx, t_sp = [], [], []
+            for _ in range(30):
+                t0 = time.perf_counter()
+                jax.block_until_ready(one(gs))
+                t1 = time.perf_counter()
+                nx.shortest_path(graph, src, dst, weight="weight")
+                t2 = time.perf_counter()
                 dijkstra(mat, directed=True, indices=src)
-            sp_ms = (time.perf_counter() - t0) / 20 * 1e3
-            rows.append(row("find_path_networkx", capacity=cap, nodes=n0, seeds=1,
-                            run_ms=round(nx_ms, 3)))
-            rows.append(row("find_path_scipy_dijkstra", capacity=cap, nodes=n0, seeds=1,
-                            run_ms=round(sp_ms, 3)))
+                t3 = time.perf_counter()
+                t_jax.append(t1 - t0)
+                t_nx.append(t2 - t1)
+                t_sp.append(t3 - t2)
+            jax_ms, nx_ms, sp_ms = (float(np.median(t)) * 1e3 for t in (t_jax, t_nx, t_sp))
+            same = dict(capacity=cap, nodes=n0, seeds=1, find_path_ms_same_window=round(jax_ms, 3))
+            rows.append(row("find_path_networkx", **same, run_ms=round(nx_ms, 3),
+                            networkx_over_find_path=round(nx_ms / jax_ms, 2)))
+            rows.append(row("find_path_scipy_dijkstra", **same, run_ms=round(sp_ms, 3),
+                            scipy_over_find_path=round(sp_ms / jax_ms, 2)))
             emit(rows[-2:], a.out)
 
 
