@@ -95,7 +95,8 @@ def benchmark_tables() -> list[str]:
     metrics = {"steps_per_s", "jit_s", "updates_per_s", "seed_updates_per_s", "flops_per_update",
                "fraction_of_matmul", "matmul_tflops_f32", "jax_over_torch", "run_ms",
                "env_steps_per_s", "share_learner", "share_physics", "share_planner_and_rest",
-               "startup_s", "barrier_and_merge_s", "wall_s", "edges"}
+               "startup_s", "barrier_and_merge_s", "wall_s", "edges", "find_path_ms_same_window",
+               "networkx_over_find_path", "scipy_over_find_path"}
 
     def table(title, name, cols):
         # A re-measured configuration replaces its older row (files are in time order).
@@ -122,12 +123,17 @@ def benchmark_tables() -> list[str]:
            "fraction_of_matmul", "matmul_tflops_f32"])
     table("Released-style PyTorch update on the same CPU:", "agent_update_torch_released",
           ["threads", "updates_per_s", "jax_over_torch"])
-    for name, title in (("find_path", "FindPath alone (ms per batched call):"),
-                        ("find_path_with_weights_and_refine",
-                         "FindPath + critic-sized weight refresh + refinement (ms):"),
-                        ("find_path_networkx", "networkx shortest_path, same graph (ms):"),
-                        ("find_path_scipy_dijkstra", "scipy dijkstra, same graph (ms):")):
-        table(title, name, ["capacity", "nodes", "seeds", "sweeps_per_check", "run_ms"])
+    table("FindPath alone (ms per batched call):", "find_path",
+          ["capacity", "nodes", "seeds", "sweeps_per_check", "run_ms"])
+    table("FindPath + critic-sized weight refresh + refinement (ms):",
+          "find_path_with_weights_and_refine",
+          ["capacity", "nodes", "seeds", "sweeps_per_check", "run_ms"])
+    table("networkx shortest_path on the same graph, timed interleaved with FindPath (ms):",
+          "find_path_networkx",
+          ["capacity", "nodes", "run_ms", "find_path_ms_same_window", "networkx_over_find_path"])
+    table("scipy dijkstra on the same graph, timed interleaved with FindPath (ms):",
+          "find_path_scipy_dijkstra",
+          ["capacity", "nodes", "run_ms", "find_path_ms_same_window", "scipy_over_find_path"])
     table("Training epoch end to end:", "train_epoch",
           ["env", "seeds", "num_envs", "env_steps_per_s", "jit_s", "share_learner",
            "share_physics", "share_planner_and_rest"])
