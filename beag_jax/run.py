@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+import subprocess
 import time
 
 import jax
@@ -68,6 +69,19 @@ def _seed_sharding(num_seeds: int):
     if len(devices) <= 1 or num_seeds % len(devices):
         return None
     return NamedSharding(Mesh(np.asarray(devices), ("seeds",)), PS("seeds"))
+
+
+def code_version() -> str:
+    """The commit this package runs from (BEAG_GIT_SHA wins: a copy without .git sets it)."""
+    sha = os.environ.get("BEAG_GIT_SHA")
+    if sha:
+        return sha
+    try:
+        return subprocess.check_output(
+            ["git", "rev-parse", "--short", "HEAD"], cwd=os.path.dirname(os.path.abspath(__file__)),
+            stderr=subprocess.DEVNULL, timeout=10).decode().strip()
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
 
 
 def save_graph_snapshot(run_dir: str, state: TrainState, epoch: int, seed_index: int = 0):
@@ -284,6 +298,7 @@ def _train_seeds(cfg: TrainConfig, run_dir: str, seed_list: list[int],
     result = RunResult(run_dir, writer.rows, epochs_done, stopped, time.time() - t0, compile_s)
     info = {"device": jax.devices()[0].device_kind, "platform": jax.devices()[0].platform,
             "num_devices": jax.local_device_count(), "jax": jax.__version__,
+            "git_sha": code_version(),
             "cpu_count": os.cpu_count(),
             "wall_s": round(result.wall_s, 1), "first_epoch_s_incl_compile": round(compile_s, 1),
             "init_s_incl_compile_and_warmup": round(init_s, 1), "epoch_s": epoch_s,

@@ -107,10 +107,14 @@ def report(out: str) -> str:
     with open(os.path.join(out, "summary.csv")) as f:
         summary = list(csv.DictReader(f))
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(10, 3.8), sharey=True)
-    card = None
+    card, meta = None, ""
     for s in summary:
         name = ",".join(f"{k}={s[k]}" for k in COLS)
         steps, succ, wall, info = curves(os.path.join(out, name))
+        with open(os.path.join(out, name, "config.json")) as f:
+            cfg = json.load(f)
+        meta = (f"env {cfg['config']['env']}, {len(cfg['seeds'])} seeds per combination, "
+                f"commit {info.get('git_sha', 'not recorded')};")
         card = (f"CPU ({info.get('cpu_count')} cores)" if info["platform"] == "cpu"
                 else info["device"])
         label = f"envs {s['num_envs']}, upd/step {s['updates_per_env_step']}, B {s['batch_size']}"
@@ -145,7 +149,7 @@ def report(out: str) -> str:
             f"{int(float(s['env_steps']))} |")
     text = "\n".join(lines) + "\n"
     with open(os.path.join(out, "tradeoff.md"), "w") as f:
-        f.write(f"card: {card}\n\n" + text)
+        f.write(f"{meta} card: {card}.\n\n" + text)
     return text
 
 
