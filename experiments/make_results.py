@@ -75,6 +75,9 @@ def summarize(run_dir: str) -> str:
                      f"summed over seeds = {total / steady:,.0f} env steps/s")
     if info.get("stopped_early_reason"):
         lines.append(f"- stopped early: {info['stopped_early_reason']}")
+    elif last_epoch < meta.get("num_epochs", last_epoch):
+        lines.append(f"- stopped after {last_epoch} of {meta['num_epochs']} epochs (a time budget "
+                     "or epoch limit; this run predates run_info's reason field)")
     lines.append("")
     for png in ("success.png", "graph.png", "attempts.png"):
         if os.path.exists(os.path.join(run_dir, png)):
