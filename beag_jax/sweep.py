@@ -167,7 +167,9 @@ def _summarise(rows: list[dict], fixed: dict, traced: list[str],
     last = max(r["epoch"] for r in rows)
     groups: dict[tuple, list[dict]] = {}
     for r in rows:
-        groups.setdefault(tuple(r[f"hp/{k}"] for k in traced), []).append(r)
+        # Metrics store every traced value as a float; 3.0 reads back as the tau_n it was.
+        key = tuple(int(v) if float(v).is_integer() else v for v in (r[f"hp/{k}"] for k in traced))
+        groups.setdefault(key, []).append(r)
     out = []
     for key, rs in groups.items():
         final = [r for r in rs if r["epoch"] == last]
