@@ -98,8 +98,14 @@ def main():
     ap.add_argument("--precision", default="default", choices=["default", "highest"])
     ap.add_argument("--dtype", default="float32", choices=["float32", "bfloat16"],
                     help="networks.compute_dtype (the matmul rate is measured in the same dtype)")
+    ap.add_argument("--schedule", default="static", choices=["static", "traced"],
+                    help="TD3's delayed actor step: laid out at trace time (what train.py does "
+                         "for an even update count) or the traced step-count rule")
     ap.add_argument("--out", default=None)
     a = ap.parse_args()
+    every = AgentConfig().actor_update_every
+    if a.inner % every:
+        ap.error(f"--inner {a.inner}: must be a multiple of actor_update_every ({every})")
     env = envs.make("antmaze-u")
     net = dataclasses.replace(NetworkConfig(), compute_dtype=a.dtype)
     agent = make_agent(AgentConfig(networks=net), env)
@@ -111,21 +117,30 @@ def main():
             states = jax.vmap(agent.init)(keys)
             batches = jax.vmap(lambda k: fake_batch(k, a.batch, env))(keys)
 
+            def block(st, b, ks):
+                """`every` updates: one with the actor (static) or the traced rule for each."""
+                for j in range(ks.shape[0]):
+                    update_actor = (j == 0) if a.schedule == "static" else None
+                    st = agent.update(st, b, ks[j], update_actor)[0]
+                return st
+
             def many(st, b, k):
                 def body(st, kk):
-                    return agent.update(st, b, kk)[0], None
+                    return block(st, b, kk), None
 
-                return jax.lax.scan(body, st, jax.random.split(k, a.inner))[0]
+                ks = jax.random.split(k, a.inner).reshape(a.inner // every, every)
+                return jax.lax.scan(body, st, ks)[0]
 
             fn = jax.jit(jax.vmap(many))
             first, run, _ = timed(fn, states, batches, keys, repeats=3)
-            one = jax.jit(jax.vmap(agent.update)).lower(states, batches, keys).compile()
+            pair_keys = jax.vmap(lambda k: jax.random.split(k, every))(keys)
+            one = jax.jit(jax.vmap(block)).lower(states, batches, pair_keys).compile()
             cost = one.cost_analysis()
             cost = cost[0] if isinstance(cost, list) else cost
-            flops = float(cost.get("flops", float("nan"))) / s
+            flops = float(cost.get("flops", float("nan"))) / s / every
             ups = a.inner / run
             rows.append(row("agent_update", seeds=s, batch=a.batch, precision=a.precision,
-                            dtype=a.dtype,
+                            dtype=a.dtype, schedule=a.schedule,
                             jit_s=round(first - run, 2), updates_per_s=round(ups, 1),
                             seed_updates_per_s=round(ups * s, 1),
                             flops_per_update=flops,

@@ -11,3 +11,5 @@ timeout 120 python3 benchmarks/bench_planner.py --caps 256 1024 4096 --seeds 1 6
 timeout 230 python3 benchmarks/bench_train.py --env antmaze-u --seeds 8 --num-envs 128 --episodes 128 --updates-per-env-step 0.5 --ablate --out $R 2>&1 | grep '^{' | cut -c 1-400
 timeout 90 python3 benchmarks/bench_update.py --seeds 64 --inner 20 --dtype bfloat16 --out $R 2>&1 | grep '^{' | cut -c 1-400
 timeout 90 python3 benchmarks/bench_update.py --seeds 64 --inner 20 --precision highest --out $R 2>&1 | grep '^{' | cut -c 1-400
+timeout 120 python3 benchmarks/bench_update.py --seeds 8 64 --inner 20 --schedule traced --out $R 2>&1 | grep '^{' | cut -c 1-400
+timeout 120 python3 benchmarks/bench_update.py --seeds 8 64 --inner 20 --schedule static --out $R 2>&1 | grep '^{' | cut -c 1-400

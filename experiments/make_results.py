@@ -122,8 +122,8 @@ def benchmark_tables() -> list[str]:
     table("C MuJoCo `rollout`, one thread, same model:", "env_step_c_mujoco_rollout",
           ["env", "batch", "steps_per_s"])
     table("Learner update (batch 1024, 3x256 nets):", "agent_update",
-          ["seeds", "precision", "updates_per_s", "seed_updates_per_s", "flops_per_update",
-           "fraction_of_matmul", "matmul_tflops_f32"])
+          ["seeds", "precision", "dtype", "schedule", "updates_per_s", "seed_updates_per_s",
+           "flops_per_update", "fraction_of_matmul", "matmul_tflops_f32"])
     table("Released-style PyTorch update on the same CPU:", "agent_update_torch_released",
           ["threads", "updates_per_s", "jax_over_torch"])
     table("FindPath alone (ms per batched call):", "find_path",
