@@ -101,19 +101,23 @@ def benchmark_tables() -> list[str]:
                "startup_s", "barrier_and_merge_s", "wall_s", "edges", "find_path_ms_same_window",
                "networkx_over_find_path", "scipy_over_find_path"}
 
+    # Rows written before a column existed ran what that column's default names.
+    defaults = {"schedule": "traced", "dtype": "float32"}
+
     def table(title, name, cols):
         # A re-measured configuration replaces its older row (files are in time order).
         latest = {}
         for r in rows:
             if r["name"] == name:
-                latest[(r["device_kind"],) + tuple(str(r.get(c)) for c in cols
+                latest[(r["device_kind"],) + tuple(str(r.get(c, defaults.get(c))) for c in cols
                                                     if c not in metrics)] = r
         if not latest:
             return
         out.extend([f"{title}", "", "| card | " + " | ".join(cols) + " | commit |",
                     "|---|" + "---|" * (len(cols) + 1)])
         for r in latest.values():
-            out.append(f"| {r['device_kind']} | " + " | ".join(str(r.get(c, "")) for c in cols)
+            out.append(f"| {r['device_kind']} | "
+                       + " | ".join(str(r.get(c, defaults.get(c, ""))) for c in cols)
                        + f" | {r.get('git_sha', '')} |")
         out.append("")
 
