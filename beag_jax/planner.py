@@ -2,8 +2,8 @@
 
 The search runs backwards from g (`graph.costs_to_go`): every node's cost to reach g, then the
 path is the successor chain from the best node attached to phi(s). Removed nodes are priced in
-tiers instead of with a literal infinity, so one Bellman-Ford run
-answers three questions at once (Eq. 5 semantics):
+tiers instead of with a literal infinity, so one Bellman-Ford run answers three questions at
+once (Eq. 5 semantics):
 
 - a path of cost < `removed_penalty` avoids both V_u and this episode's removals H' (status 0);
 - a path of cost < `cut_penalty` avoids V_u but must retry a node removed this episode (status 1);

@@ -13,8 +13,9 @@ program:
 Every row of every run keeps its seed's key, so combination c with seed i sees the same
 environment and network initialisation as any other combination with seed i (common random
 numbers across the ablation). `summary.csv` holds, per combination, the final evaluation and
-the sample-efficiency / wall-clock trade-off: how many seeds reached `SUCCESS_THRESHOLD`, the
-median env steps and wall-clock seconds (from the run's start, compilation included) to get there.
+the sample-efficiency / wall-clock trade-off: how many seeds reached `SUCCESS_THRESHOLD` and,
+over those seeds, the (lower) median env steps and wall-clock seconds (from the run's start,
+compilation included) to get there.
 """
 
 from __future__ import annotations
