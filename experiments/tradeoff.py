@@ -132,8 +132,8 @@ def report(out: str) -> str:
     plt.close(fig)
 
     head = ("| envs per seed | updates per env step | batch | seeds reaching "
-            f"{SUCCESS_THRESHOLD} | env steps to {SUCCESS_THRESHOLD} (median) | wall-clock s to "
-            f"{SUCCESS_THRESHOLD} (median) | final success | env steps run |")
+            f"{SUCCESS_THRESHOLD} | env steps to {SUCCESS_THRESHOLD} (median of those) | wall-clock s to "
+            f"{SUCCESS_THRESHOLD} (median of those) | final success | env steps run |")
     lines = [head, "|---|---|---|---|---|---|---|---|"]
 
     def num(text, fmt):
