@@ -131,9 +131,10 @@ def report(out: str) -> str:
     fig.savefig(os.path.join(out, "tradeoff.png"), dpi=110)
     plt.close(fig)
 
-    head = ("| envs per seed | updates per env step | batch | seeds reaching "
-            f"{SUCCESS_THRESHOLD} | env steps to {SUCCESS_THRESHOLD} (median of those) | wall-clock s to "
-            f"{SUCCESS_THRESHOLD} (median of those) | final success | env steps run |")
+    thr = SUCCESS_THRESHOLD
+    head = (f"| envs per seed | updates per env step | batch | seeds reaching {thr} | "
+            f"env steps to {thr} (median of those) | wall-clock s to {thr} (median of those) | "
+            "final success | env steps run |")
     lines = [head, "|---|---|---|---|---|---|---|---|"]
 
     def num(text, fmt):
