@@ -161,6 +161,10 @@ def test_costs_to_go_agree_with_scipy_on_the_reversed_graph(seed, n, d, p_edge, 
     ex = np.full(PAD_N, np.inf, np.float32)
     ex[:n] = exit_cost
     cost, succ = _ctg_jit(jnp.asarray(nb), jnp.asarray(wt), jnp.asarray(ex), sweeps)
+    # Grouping sweeps between convergence tests (the accelerator default) changes nothing.
+    cost1, succ1 = _ctg_jit(jnp.asarray(nb), jnp.asarray(wt), jnp.asarray(ex), 1)
+    np.testing.assert_array_equal(cost, cost1)
+    np.testing.assert_array_equal(succ, succ1)
     cost, succ = np.asarray(cost)[:n], np.asarray(succ)[:n]
     # Reference: reverse every edge, add a super-source n -> v priced exit_cost(v).
     rev_nb = -np.ones((n + 1, n + 1), np.int32)
