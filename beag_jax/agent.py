@@ -114,14 +114,15 @@ def make_agent(cfg: AgentConfig, env) -> Agent:
             (a_loss, a_metrics), a_grads = jax.value_and_grad(losses.actor_loss, has_aux=True)(
                 state.actor, critic, batch, nets, cfg.gamma, cfg.action_l2, a_max
             )
-            a_updates, new_actor_opt = actor_opt.update(a_grads, state.actor_opt)
-            do_actor = (True if update_actor else
-                        (state.steps % cfg.actor_update_every) == 0)
-            pick = lambda new, old: jax.tree.map(  # noqa: E731
-                lambda n, o: jnp.where(do_actor, n, o), new, old
-            )
-            actor = pick(optax.apply_updates(state.actor, a_updates), state.actor)
-            actor_opt_state = pick(new_actor_opt, state.actor_opt)
+            a_updates, actor_opt_state = actor_opt.update(a_grads, state.actor_opt)
+            actor = optax.apply_updates(state.actor, a_updates)
+            if update_actor is None:
+                do_actor = (state.steps % cfg.actor_update_every) == 0
+                pick = lambda new, old: jax.tree.map(  # noqa: E731
+                    lambda n, o: jnp.where(do_actor, n, o), new, old
+                )
+                actor = pick(actor, state.actor)
+                actor_opt_state = pick(actor_opt_state, state.actor_opt)
 
         steps = state.steps + 1
         do_target = (steps % cfg.target_update_every) == 0

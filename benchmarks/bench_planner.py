@@ -57,6 +57,7 @@ def main():
 
         def find_only_1(g, fp=fp_auto):
             return fp(g, start, goal, jnp.zeros(cap, bool)).cost
+
         for sweeps, s in itertools.product(a.sweeps, a.seeds):
             pcfg = P.PlannerConfig(direct_radius=1.0, sweeps_per_check=sweeps or None)
             fp_euc = P.make_find_path(pcfg, G.euclidean_distance)

@@ -95,24 +95,20 @@ def benchmark_tables() -> list[str]:
         return []
     out = ["### Speed (from `benchmarks/rows*.jsonl`)", ""]
 
-    metrics = {"steps_per_s", "jit_s", "updates_per_s", "seed_updates_per_s", "flops_per_update",
-               "fraction_of_matmul", "matmul_tflops_f32", "jax_over_torch", "run_ms",
-               "env_steps_per_s", "share_learner", "share_physics", "share_planner_and_rest",
-               "startup_s", "barrier_and_merge_s", "wall_s", "edges", "find_path_ms_same_window",
-               "networkx_over_find_path", "scipy_over_find_path"}
-
     # Rows written before a column existed ran what that column's default names.
     defaults = {"schedule": "traced", "dtype": "float32"}
 
-    def table(title, name, cols):
-        # A re-measured configuration replaces its older row (files are in time order).
+    def table(title, name, keys, values):
+        """One row per configuration `keys`: a re-measured one replaces its older row (the
+        files are in time order)."""
         latest = {}
         for r in rows:
             if r["name"] == name:
-                latest[(r["device_kind"],) + tuple(str(r.get(c, defaults.get(c))) for c in cols
-                                                    if c not in metrics)] = r
+                key = tuple(str(r.get(c, defaults.get(c))) for c in keys)
+                latest[(r["device_kind"], *key)] = r
         if not latest:
             return
+        cols = keys + values
         out.extend([f"{title}", "", "| card | " + " | ".join(cols) + " | commit |",
                     "|---|" + "---|" * (len(cols) + 1)])
         for r in latest.values():
@@ -122,31 +118,33 @@ def benchmark_tables() -> list[str]:
         out.append("")
 
     table("Env steps/s (random actions, compile apart):", "env_step",
-          ["env", "integrator", "batch", "steps_per_s", "jit_s"])
+          ["env", "integrator", "batch"], ["steps_per_s", "jit_s"])
     table("C MuJoCo `rollout`, one thread, same model:", "env_step_c_mujoco_rollout",
-          ["env", "batch", "steps_per_s"])
+          ["env", "batch"], ["steps_per_s"])
     table("Learner update (batch 1024, 3x256 nets):", "agent_update",
-          ["seeds", "precision", "dtype", "schedule", "updates_per_s", "seed_updates_per_s",
-           "flops_per_update", "fraction_of_matmul", "matmul_tflops_f32"])
+          ["seeds", "precision", "dtype", "schedule"],
+          ["updates_per_s", "seed_updates_per_s", "flops_per_update", "fraction_of_matmul",
+           "matmul_tflops_f32"])
     table("Released-style PyTorch update on the same CPU:", "agent_update_torch_released",
-          ["threads", "updates_per_s", "jax_over_torch"])
+          ["threads"], ["updates_per_s", "jax_over_torch"])
     table("FindPath alone (ms per batched call):", "find_path",
-          ["capacity", "nodes", "seeds", "sweeps_per_check", "run_ms"])
+          ["capacity", "nodes", "seeds", "sweeps_per_check"], ["run_ms"])
     table("FindPath + critic-sized weight refresh + refinement (ms):",
           "find_path_with_weights_and_refine",
-          ["capacity", "nodes", "seeds", "sweeps_per_check", "run_ms"])
+          ["capacity", "nodes", "seeds", "sweeps_per_check"], ["run_ms"])
     table("networkx shortest_path on the same graph, timed interleaved with FindPath (ms):",
           "find_path_networkx",
-          ["capacity", "nodes", "run_ms", "find_path_ms_same_window", "networkx_over_find_path"])
+          ["capacity", "nodes"], ["run_ms", "find_path_ms_same_window", "networkx_over_find_path"])
     table("scipy dijkstra on the same graph, timed interleaved with FindPath (ms):",
           "find_path_scipy_dijkstra",
-          ["capacity", "nodes", "run_ms", "find_path_ms_same_window", "scipy_over_find_path"])
+          ["capacity", "nodes"], ["run_ms", "find_path_ms_same_window", "scipy_over_find_path"])
     table("Training epoch end to end:", "train_epoch",
-          ["env", "seeds", "num_envs", "env_steps_per_s", "jit_s", "share_learner",
-           "share_physics", "share_planner_and_rest"])
+          ["env", "seeds", "num_envs"],
+          ["env_steps_per_s", "jit_s", "share_learner", "share_physics",
+           "share_planner_and_rest"])
     table("Seed sweep over devices and processes (one machine; `bench_scaling.py`):",
-          "sweep_scaling", ["env", "seeds", "processes", "devices_per_process",
-                            "env_steps_per_s", "startup_s", "barrier_and_merge_s", "wall_s"])
+          "sweep_scaling", ["env", "seeds", "processes", "devices_per_process"],
+          ["env_steps_per_s", "startup_s", "barrier_and_merge_s", "wall_s"])
     return out
 
 
