@@ -1,5 +1,7 @@
 """Learner updates/s at batch 1024 for several vmapped seed counts (compile apart), the FLOPs of
-one update (XLA's cost analysis), and the achieved FLOP/s against a measured dense matmul.
+one update (XLA's cost analysis), the kernels it launches (benchmarks.common.count_kernels: a
+latency-bound update costs about that many launches), and the achieved FLOP/s against a
+measured dense matmul.
 With --torch, the same update written the released code's way in PyTorch, on the same CPU.
 
     python benchmarks/bench_update.py --seeds 1 8 64 --out benchmarks/rows.jsonl
@@ -21,7 +23,7 @@ import envs  # noqa: E402
 from beag_jax.agent import AgentConfig, make_agent  # noqa: E402
 from beag_jax.losses import Transition  # noqa: E402
 from beag_jax.networks import NetworkConfig  # noqa: E402
-from benchmarks.common import emit, row, timed  # noqa: E402
+from benchmarks.common import count_kernels, emit, row, timed  # noqa: E402
 
 
 def fake_batch(key, n, env):
@@ -138,12 +140,15 @@ def main():
             cost = one.cost_analysis()
             cost = cost[0] if isinstance(cost, list) else cost
             flops = float(cost.get("flops", float("nan"))) / s / every
+            launches = count_kernels(one.as_text())
             ups = a.inner / run
             rows.append(row("agent_update", seeds=s, batch=a.batch, precision=a.precision,
                             dtype=a.dtype, schedule=a.schedule,
                             jit_s=round(first - run, 2), updates_per_s=round(ups, 1),
                             seed_updates_per_s=round(ups * s, 1),
                             flops_per_update=flops,
+                            kernels_per_update=round(launches["total"] / every, 1),
+                            kernel_ops={k: v for k, v in launches.items() if k != "total"},
                             achieved_tflops=round(flops * s * ups / 1e12, 3),
                             matmul_tflops_f32=round(peak / 1e12, 2),
                             fraction_of_matmul=round(flops * s * ups / peak, 3)))

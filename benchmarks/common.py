@@ -68,3 +68,51 @@ def emit(rows: list[dict], path: str | None):
         with open(path, "a") as f:
             for r in rows:
                 f.write(json.dumps(r) + "\n")
+
+
+_NOT_KERNELS = {"parameter", "constant", "get-tuple-element", "tuple", "bitcast", "while",
+                "conditional", "call", "after-all", "opt-barrier", "partition-id", "replica-id"}
+
+
+def count_kernels(hlo_text: str) -> dict:
+    """Instructions that launch work in an optimised HLO module (fusions, library calls,
+    unfused ops), counted in the entry computation and the control flow it reaches (loop
+    bodies and conditions, branches), not inside fused or reduction computations. On a GPU a
+    latency-bound step costs roughly this many launches; it is an estimate, not a trace."""
+    import re
+
+    comps, name, entry = {}, None, None
+    for line in hlo_text.splitlines():
+        head = re.match(r"^(ENTRY )?%?([\w.\-]+) .*\{$", line)
+        if head and not line.startswith(" "):
+            name = head.group(2)
+            comps[name] = []
+            entry = name if head.group(1) else entry
+        elif name and line.startswith("  ") and "=" in line:
+            comps[name].append(line)
+    counts: dict[str, int] = {}
+    seen, todo = set(), [entry]
+    while todo:
+        c = todo.pop()
+        if c in seen or c not in comps:
+            continue
+        seen.add(c)
+        for ins in comps[c]:
+            op = re.search(r"=.*?\s([a-z][\w\-]*)\(", ins)
+            if not op:
+                continue
+            op = op.group(1)
+            for key in ("body", "condition", "true_computation", "false_computation"):
+                m = re.search(key + r"=%?([\w.\-]+)", ins)
+                if m:
+                    todo.append(m.group(1))
+            m = re.search(r"to_apply=%?([\w.\-]+)", ins)
+            if op == "call" and m:
+                todo.append(m.group(1))
+            m = re.search(r"branch_computations=\{([^}]*)\}", ins)
+            if m:
+                todo.extend(s.strip().lstrip("%") for s in m.group(1).split(","))
+            if op not in _NOT_KERNELS:
+                counts[op] = counts.get(op, 0) + 1
+    counts["total"] = sum(counts.values())
+    return counts
