@@ -1,8 +1,9 @@
 """End-to-end env steps/s of one training epoch, summed over seeds, with the share of time in
 physics, learner and planner, compile time and peak device memory.
 
-Shares are measured by ablation on the same config: the epoch with the learner off
-(updates_per_env_step = 0) and a physics-only rollout of the same number of env steps.
+Shares are measured by ablation on the same config: the evaluation alone, the epoch with the
+learner off (updates_per_env_step = 0) and a physics-only rollout of the same number of env
+steps. The row without shares is printed first, so a time-boxed call keeps it.
 
     python benchmarks/bench_train.py --env antmaze-u --seeds 1 8 --out benchmarks/rows.jsonl
 """
@@ -32,13 +33,20 @@ def peak_bytes():
         return None
 
 
-def epoch_time(cfg, env, seeds):
+def epoch_time(cfg, env, seeds, with_eval=False):
+    """(compile s, run s, env steps per seed) of one jitted, vmapped epoch; with_eval also
+    (compile s, run s) of the epoch's evaluation alone (it is part of the epoch's run)."""
     tr = make_train(cfg, env)
     init = jax.jit(jax.vmap(tr.init))
     ep = jax.jit(jax.vmap(tr.epoch))
     state = jax.block_until_ready(init(seed_keys(0, list(range(seeds)))))
     first, run, _ = timed(lambda s: ep(s)[0].env_steps, state, repeats=1)
-    return first - run, run, tr.steps_per_epoch
+    out = (first - run, run, tr.steps_per_epoch)
+    if with_eval:
+        ev = jax.jit(jax.vmap(tr.evaluate))
+        e_first, e_run, _ = timed(ev, state, repeats=1)
+        out += (e_first - e_run, e_run)
+    return out
 
 
 def main():
@@ -67,21 +75,25 @@ def main():
         env = envs.make(a.env, max_episode_steps=a.episode_length)
     rows = []
     for s in a.seeds:
-        comp, run, steps = epoch_time(cfg, env, s)
+        comp, run, steps, eval_comp, eval_run = epoch_time(cfg, env, s, with_eval=True)
         total = steps * s
         fields = dict(env=a.env, preset=a.preset, seeds=s, num_envs=a.num_envs,
                       updates_per_env_step=a.updates_per_env_step, batch=a.batch,
                       env_steps_timed=total, jit_s=round(comp, 2), run_s=round(run, 3),
-                      env_steps_per_s=round(total / run, 1), peak_bytes=peak_bytes())
+                      env_steps_per_s=round(total / run, 1), peak_bytes=peak_bytes(),
+                      eval_jit_s=round(eval_comp, 2), eval_run_s=round(eval_run, 3),
+                      share_eval=round(eval_run / run, 3))
+        rows.append(row("train_epoch", **fields))
+        emit(rows[-1:], a.out)  # before the ablations, which may not fit a time box
         if a.ablate:
             _, run_nl, _ = epoch_time(dataclasses.replace(cfg, updates_per_env_step=0.0), env, s)
             _, phys_run, _ = bench_env(env, s * a.num_envs, t_len)
             phys = phys_run * (steps / (a.num_envs * t_len))
             fields.update(share_learner=round(max(run - run_nl, 0) / run, 3),
                           share_physics=round(min(phys, run_nl) / run, 3),
-                          share_planner_and_rest=round(max(run_nl - phys, 0) / run, 3))
-        rows.append(row("train_epoch", **fields))
-        emit(rows[-1:], a.out)
+                          share_planner_and_rest=round(max(run_nl - phys - eval_run, 0) / run, 3))
+            rows.append(row("train_epoch", **fields))
+            emit(rows[-1:], a.out)
 
 
 if __name__ == "__main__":
