@@ -21,6 +21,7 @@ from beag_jax.planner import PlannerConfig
 EDGE_WEIGHTS = ("critic", "euclidean", "constant")
 REFINE_TRIGGERS = ("path", "released")
 PRESETS = ("paper", "released-code")
+INTEGRATORS = ("RK4", "Euler", "implicitfast")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -41,6 +42,10 @@ class TrainConfig:
     """Deterministic evaluation episodes per epoch, planner in the loop."""
     episode_length: int | None = None
     """T; None = the environment's own."""
+    integrator: str | None = None
+    """MuJoCo integrator of the Ant and Reacher models; None = the environment's own (RK4,
+    as released). 'Euler' is the faster option (tests/test_envs.py: the ant's gait stays
+    close to RK4's); 'implicitfast' is also allowed."""
     tau_t: int = 200
     """A waypoint not reached within tau_t steps is a failure (paper: 200; released: 100)."""
     tau_n: int = 3
@@ -105,6 +110,12 @@ class TrainConfig:
             raise ValueError(
                 f"env={self.env!r}; allowed: {', '.join(envs_registry.list_envs())}"
             )
+        if self.integrator is not None:
+            if self.integrator not in INTEGRATORS:
+                raise ValueError(f"integrator={self.integrator!r}; allowed: None (the env's "
+                                 f"own), {', '.join(INTEGRATORS)}")
+            if self.env == "point-maze-u":
+                raise ValueError("integrator: point-maze-u is not a MuJoCo model; leave it None")
         if self.goal_setting not in ("fixed", "random"):
             raise ValueError(f"goal_setting={self.goal_setting!r}; allowed: fixed, random")
         for name in ("num_envs", "total_env_steps", "episodes_per_epoch", "eval_episodes",

@@ -31,6 +31,8 @@ def make_env(cfg: TrainConfig):
     kw = {"goal_setting": cfg.goal_setting}
     if cfg.episode_length is not None:
         kw["max_episode_steps"] = cfg.episode_length
+    if cfg.integrator is not None:
+        kw["integrator"] = cfg.integrator
     return envs.make(cfg.env, **kw)
 
 

@@ -20,7 +20,7 @@ import jax
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 import envs  # noqa: E402
 from beag_jax.config import get_preset  # noqa: E402
-from beag_jax.run import seed_keys  # noqa: E402
+from beag_jax.run import make_env, seed_keys  # noqa: E402
 from beag_jax.train import make_train  # noqa: E402
 from benchmarks.bench_env_step import bench_env  # noqa: E402
 from benchmarks.common import emit, row, timed  # noqa: E402
@@ -60,6 +60,7 @@ def main():
     ap.add_argument("--updates-per-env-step", type=float, default=1.0)
     ap.add_argument("--batch", type=int, default=1024)
     ap.add_argument("--ablate", action="store_true", help="also learner-off and physics-only")
+    ap.add_argument("--integrator", default=None, help="TrainConfig.integrator (None: RK4)")
     ap.add_argument("--out", default=None)
     a = ap.parse_args()
     env = envs.make(a.env)
@@ -70,14 +71,15 @@ def main():
         episode_length=a.episode_length, tau_t=min(base.tau_t, t_len - 1),
         updates_per_env_step=a.updates_per_env_step, batch_size=a.batch,
         buffer=dataclasses.replace(base.buffer, capacity_episodes=max(4 * a.num_envs, 64)),
+        integrator=a.integrator,
     )
-    if a.episode_length:
-        env = envs.make(a.env, max_episode_steps=a.episode_length)
+    env = make_env(cfg)
     rows = []
     for s in a.seeds:
         comp, run, steps, eval_comp, eval_run = epoch_time(cfg, env, s, with_eval=True)
         total = steps * s
         fields = dict(env=a.env, preset=a.preset, seeds=s, num_envs=a.num_envs,
+                      integrator=a.integrator or "env default",
                       updates_per_env_step=a.updates_per_env_step, batch=a.batch,
                       env_steps_timed=total, jit_s=round(comp, 2), run_s=round(run, 3),
                       env_steps_per_s=round(total / run, 1), peak_bytes=peak_bytes(),

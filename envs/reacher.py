@@ -134,8 +134,10 @@ def end_effector(q: jax.Array) -> jax.Array:
 class Reacher3DWall(GoalEnv):
     goal_is_obs_prefix = False
     def __init__(self, goal_setting: str = "fixed", max_episode_steps: int = 100,
-                 frame_skip: int = 2):
+                 frame_skip: int = 2, integrator: str = "RK4"):
         self._check_goal_setting(goal_setting)
+        if integrator not in ("RK4", "Euler", "implicitfast"):
+            raise ValueError(f"integrator={integrator!r}; allowed: RK4, Euler, implicitfast")
         if max_episode_steps < 1 or frame_skip < 1:
             raise ValueError(
                 f"max_episode_steps={max_episode_steps}, frame_skip={frame_skip}; both >= 1"
@@ -150,7 +152,7 @@ class Reacher3DWall(GoalEnv):
         self.goal_high = np.full(3, 1.0, np.float32)
         self.reward_threshold = 0.25
         self.eval_success_threshold = 0.25
-        self.xml = REACHER_XML
+        self.xml = REACHER_XML.replace('integrator="RK4"', f'integrator="{integrator}"')
         self.mj_model = mujoco.MjModel.from_xml_string(self.xml)
         self.mjx_model = mjx.put_model(self.mj_model)
 

@@ -10,6 +10,7 @@ import sys
 import time
 
 import jax
+import mujoco
 import numpy as np
 import pytest
 
@@ -98,11 +99,23 @@ def test_evaluation_does_not_change_training_state(compiled):
     ({"env": "antmaze-q"}, "env"),
     ({"buffer": BufferConfig(capacity_episodes=3)}, "capacity_episodes"),
     ({"agent": AgentConfig(lr_critic=0.0)}, "lr_critic"),
+    ({"integrator": "Verlet"}, "integrator"),
+    ({"integrator": "Euler"}, "integrator"),  # point-maze-u has no MuJoCo model
 ])
 def test_bad_configs_are_refused_before_compiling(kw, field):
     cfg = tiny(**kw)
     with pytest.raises(ValueError, match=field):
         make_train(cfg, envs.make("point-maze-u", max_episode_steps=40))
+
+
+def test_integrator_reaches_the_mujoco_model():
+    from beag_jax.run import make_env
+
+    for name in ("antmaze-u", "reacher3d-wall"):
+        cfg = dataclasses.replace(get_preset("paper", name, envs.make(name)), integrator="Euler")
+        assert make_env(cfg).mj_model.opt.integrator == mujoco.mjtIntegrator.mjINT_EULER
+        assert make_env(dataclasses.replace(cfg, integrator=None)).mj_model.opt.integrator == (
+            mujoco.mjtIntegrator.mjINT_RK4)
 
 
 def test_unknown_preset():
