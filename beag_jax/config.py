@@ -36,6 +36,10 @@ class TrainConfig:
     """Env steps per seed, warm-up included (released U-maze: 1.02M)."""
     warmup_episodes: int = 200
     """Episodes of uniform random actions before learning and planning (released: 200)."""
+    warmup_envs: int | None = None
+    """Parallel envs for the warm-up episodes. They take no policy, so batching them changes
+    nothing but the wall-clock; None = all at once, at least num_envs, at most 256 and at most
+    what the buffer holds besides one training round."""
     episodes_per_epoch: int = 15
     """Training episodes between evaluations (released n_cycles = 15)."""
     eval_episodes: int = 10
@@ -86,8 +90,15 @@ class TrainConfig:
         return max(1, self.episodes_per_epoch // self.num_envs)
 
     @property
+    def warmup_parallel(self) -> int:
+        if self.warmup_envs is not None:
+            return self.warmup_envs
+        room = self.buffer.capacity_episodes - self.num_envs
+        return max(self.num_envs, min(self.warmup_episodes, 256, room))
+
+    @property
     def warmup_rounds(self) -> int:
-        return -(-self.warmup_episodes // self.num_envs)
+        return -(-self.warmup_episodes // self.warmup_parallel)
 
     @property
     def updates_per_vector_step(self) -> int:
@@ -97,7 +108,7 @@ class TrainConfig:
         return self.rounds_per_epoch * self.num_envs * self.horizon(env)
 
     def warmup_steps(self, env) -> int:
-        return self.warmup_rounds * self.num_envs * self.horizon(env)
+        return self.warmup_rounds * self.warmup_parallel * self.horizon(env)
 
     def num_epochs(self, env) -> int:
         return max(1, -(-(self.total_env_steps - self.warmup_steps(env))
@@ -148,6 +159,11 @@ class TrainConfig:
         self.planner.validate()
         self.agent.validate()
         self.buffer.validate(self.num_envs)
+        if self.warmup_envs is not None and not (
+                1 <= self.warmup_envs <= self.buffer.capacity_episodes - self.num_envs):
+            raise ValueError(f"warmup_envs={self.warmup_envs}; must be in [1, buffer."
+                             f"capacity_episodes - num_envs = "
+                             f"{self.buffer.capacity_episodes - self.num_envs}]")
 
 
 # Released per-env budgets (beag_official_code.md Section 6.2): warm-up episodes, epochs.

@@ -3,7 +3,7 @@
 `make_train(cfg, env)` returns a `Trainer` of pure functions:
 
 - `init(key) -> TrainState`: agent, replay, grid graph (Algorithm 4) and `warmup_episodes` of
-  uniform random actions (no learning, as released);
+  uniform random actions (no learning, as released; `warmup_envs` of them at a time);
 - `epoch(state) -> (state, metrics)`: `episodes_per_epoch` training episodes followed by the
   deterministic evaluation; the host steps through epochs to log, plot and checkpoint;
 - `train(key) -> (state, metrics)`: the whole run, `init` then a `lax.scan` over epochs.
@@ -382,26 +382,40 @@ def make_train(cfg: TrainConfig, env) -> Trainer:
         }
 
     # ---- warm-up and init ---------------------------------------------------------------------
+    w = cfg.warmup_parallel
+
     def warmup_episode(ts: TrainState, _):
         key, key_reset, key_goal, key_steps = jax.random.split(ts.key, 4)
-        env_state = reset_envs(key_reset, e, goal_setting_random)
+        env_state = reset_envs(key_reset, w, goal_setting_random)
         # Released warm-up stores a random subgoal in the goal box as the chased goal.
-        sub = jax.random.uniform(key_goal, (e, k), minval=jnp.asarray(lo, jnp.float32),
+        sub = jax.random.uniform(key_goal, (w, k), minval=jnp.asarray(lo, jnp.float32),
                                  maxval=jnp.asarray(hi, jnp.float32))
         buf = B.add_first(ts.buffer, env_state.obs, env_state.info["achieved_goal"])
 
         def step(carry, inp):
             env_state, buf = carry
             t, key_t = inp
-            a = jax.random.uniform(key_t, (e, env.action_size), minval=-a_max, maxval=a_max)
+            a = jax.random.uniform(key_t, (w, env.action_size), minval=-a_max, maxval=a_max)
             env_state = jax.vmap(env.step)(env_state, a)
             buf = B.add_step(buf, t, a, sub, env_state.obs, env_state.info["achieved_goal"])
             return (env_state, buf), None
 
         (env_state, buf), _ = jax.lax.scan(
             step, (env_state, buf), (jnp.arange(t_len), jax.random.split(key_steps, t_len)))
-        return ts.replace(key=key, buffer=B.end_episodes(buf), env_steps=ts.env_steps + e * t_len
+        return ts.replace(key=key, buffer=B.end_episodes(buf), env_steps=ts.env_steps + w * t_len
                           ), None
+
+    def warmup(ts: TrainState) -> TrainState:
+        """`warmup_episodes` random episodes, `w` at a time: the buffer writes `w` slots per
+        round, then hands the next `e` slots to the training envs."""
+        c = cfg.buffer.capacity_episodes
+        buf = ts.buffer.replace(slots=jnp.arange(w, dtype=jnp.int32))
+        ts, _ = jax.lax.scan(warmup_episode, ts.replace(buffer=buf), None,
+                             length=cfg.warmup_rounds)
+        buf = ts.buffer
+        return ts.replace(buffer=buf.replace(
+            slots=(buf.ptr + jnp.arange(e, dtype=jnp.int32)) % c,
+            num_finished=jnp.minimum(cfg.warmup_rounds * w, c - e).astype(jnp.int32)))
 
     def init(key: jax.Array, hparams: HParams | None = None) -> TrainState:
         key, key_agent, key_graph, key_ref = jax.random.split(key, 4)
@@ -419,8 +433,7 @@ def make_train(cfg: TrainConfig, env) -> Trainer:
             refine_pending=jnp.zeros((), bool), visits=jnp.zeros(n, jnp.int32),
             hparams=default_hparams(cfg, env) if hparams is None else hparams,
         )
-        ts, _ = jax.lax.scan(warmup_episode, ts, None, length=cfg.warmup_rounds)
-        return ts
+        return warmup(ts)
 
     def epoch(ts: TrainState):
         ts, m = jax.lax.scan(train_episode, ts, None, length=cfg.rounds_per_epoch)

@@ -61,9 +61,25 @@ def test_epoch_contract_and_metrics(compiled):
               "graph/cut", "critic/loss_q1", "actor/loss", "train/nonfinite", "train/env_steps"):
         assert m[k].shape == (2,), k
         assert np.all(np.isfinite(np.asarray(m[k]))), k
-    warm = cfg.warmup_rounds * cfg.num_envs * 40
+    warm = cfg.warmup_rounds * cfg.warmup_parallel * 40
     np.testing.assert_array_equal(m["train/env_steps"], warm + tr.steps_per_epoch)
     assert int(m["graph/nodes"][0]) >= 36
+
+
+@pytest.mark.parametrize("warmup_envs,episodes", [(None, 6), (3, 6), (4, 8), (2, 6)])
+def test_warmup_episodes_run_in_parallel_and_hand_over_the_buffer(warmup_envs, episodes):
+    """However many warm-up episodes run at once, the buffer holds them all as finished
+    episodes and the training envs write the slots right after them."""
+    cfg = tiny(warmup_episodes=6, warmup_envs=warmup_envs)
+    tr = make_train(cfg, envs.make("point-maze-u", max_episode_steps=40))
+    assert tr.warmup_steps == episodes * 40
+    ts = jax.jit(tr.init)(jax.random.key(0))
+    buf = ts.buffer
+    assert int(buf.num_finished) == episodes and int(buf.ptr) == episodes
+    np.testing.assert_array_equal(buf.slots, [episodes, episodes + 1])
+    assert int(ts.env_steps) == episodes * 40
+    moved = np.abs(np.diff(np.asarray(buf.obs[:, :, :2]), axis=1)).sum(axis=(1, 2))
+    assert np.all(moved[:episodes] > 0) and np.all(moved[episodes:] == 0)
 
 
 def test_vmap_over_seeds_equals_single_seed_and_is_deterministic(compiled):
@@ -100,6 +116,7 @@ def test_evaluation_does_not_change_training_state(compiled):
     ({"buffer": BufferConfig(capacity_episodes=3)}, "capacity_episodes"),
     ({"agent": AgentConfig(lr_critic=0.0)}, "lr_critic"),
     ({"integrator": "Verlet"}, "integrator"),
+    ({"warmup_envs": 15}, "warmup_envs"),
     ({"integrator": "Euler"}, "integrator"),  # point-maze-u has no MuJoCo model
 ])
 def test_bad_configs_are_refused_before_compiling(kw, field):
