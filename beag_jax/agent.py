@@ -66,6 +66,11 @@ class AgentState:
     steps: jax.Array  # () int32, gradient steps taken
 
 
+def keep_if(ok: jax.Array, new, old):
+    """`new` where `ok`, else `old` (leafwise)."""
+    return jax.tree.map(lambda n, o: jnp.where(ok, n, o), new, old)
+
+
 class Agent(NamedTuple):
     init: Callable[[jax.Array], AgentState]
     update: Callable  # (AgentState, Transition, key) -> (AgentState, metrics)
@@ -95,11 +100,17 @@ def make_agent(cfg: AgentConfig, env) -> Agent:
         )
 
     def update(state: AgentState, batch: losses.Transition, key: jax.Array,
-               update_actor: bool | None = None):
+               update_actor: bool | None = None, update_target: bool | None = None,
+               guard: bool = True):
         """One TD3 step. `update_actor`: None = the delayed rule on the step count (the actor
         grads are computed every step and applied every `actor_update_every`-th, because under
         vmap the count is traced); a static True/False is decided at trace time, so False
-        skips the actor's forward and backward passes entirely (see train.py's `learn`)."""
+        skips the actor's forward and backward passes entirely (see train.py's `learn`).
+        `update_target` likewise for the Polyak step (None = every `target_update_every`-th
+        step by the count; False skips it).
+        `guard`: a non-finite loss leaves the state as it was. A caller that runs many updates
+        in a row may pass False and guard the whole run once (train.py's `learn` does: under
+        vmap the guard is a select over every leaf of the state, a kernel per leaf on a GPU)."""
         (c_loss, c_metrics), c_grads = jax.value_and_grad(losses.critic_loss, has_aux=True)(
             state.critic, state.target_actor, state.target_critic, batch, key, nets,
             cfg.gamma, cfg.clip_return, cfg.target_noise,
@@ -125,20 +136,23 @@ def make_agent(cfg: AgentConfig, env) -> Agent:
                 actor_opt_state = pick(actor_opt_state, state.actor_opt)
 
         steps = state.steps + 1
-        do_target = (steps % cfg.target_update_every) == 0
-        tau = jnp.where(do_target, 1.0 - cfg.polyak, 0.0)
-        soft = lambda t, s: jax.tree.map(lambda a, b: a + tau * (b - a), t, s)  # noqa: E731
+        target_actor, target_critic = state.target_actor, state.target_critic
+        if update_target is not False:
+            if update_target is None:
+                tau = jnp.where(steps % cfg.target_update_every == 0, 1.0 - cfg.polyak, 0.0)
+            else:
+                tau = 1.0 - cfg.polyak
+            soft = lambda t, s: jax.tree.map(lambda a, b: a + tau * (b - a), t, s)  # noqa: E731
+            target_actor, target_critic = soft(target_actor, actor), soft(target_critic, critic)
         new = AgentState(
-            actor=actor, critic=critic,
-            target_actor=soft(state.target_actor, actor),
-            target_critic=soft(state.target_critic, critic),
+            actor=actor, critic=critic, target_actor=target_actor, target_critic=target_critic,
             actor_opt=actor_opt_state, critic_opt=critic_opt_state, steps=steps,
         )
         metrics = {**c_metrics, **a_metrics}
         finite = jnp.isfinite(c_loss) & jnp.isfinite(a_loss)
         metrics["train/nonfinite"] = (~finite).astype(jnp.float32)
-        # A non-finite loss never reaches the parameters: keep the old state, report it.
-        new = jax.tree.map(lambda n, o: jnp.where(finite, n, o), new, state)
+        if guard:  # a non-finite loss never reaches the parameters: keep the old state
+            new = keep_if(finite, new, state)
         return new, metrics
 
     def act(actor_params, obs, goal, key, explore):

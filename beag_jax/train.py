@@ -39,7 +39,7 @@ from flax import struct
 from beag_jax import buffer as B
 from beag_jax import graph as G
 from beag_jax import planner as P
-from beag_jax.agent import AgentState, make_agent
+from beag_jax.agent import AgentState, keep_if, make_agent
 from beag_jax.config import TrainConfig
 
 
@@ -140,6 +140,58 @@ def replan_where_needed(find_path, graph, tracker: Tracker, env_state, cap: int 
     return tracker, needs_cut
 
 
+def run_updates(agent, agent_state: AgentState, sample: Callable, key: jax.Array,
+                n_updates: int, every: int, target_every: int):
+    """`n_updates` TD3 steps on batches `sample(key)`, as one vector step's learning.
+
+    TD3's delays are laid out at trace time when every call starts on a known step count
+    (`n_updates` a multiple of the block): the actor on the first of every `every` steps and,
+    when `target_every` is a multiple of `every` that divides `n_updates`, the Polyak step on
+    the last of every `target_every`; skipped passes cost nothing. Otherwise the traced
+    step-count rules (same result). A non-finite loss in any step discards all of them (the
+    agent keeps its state from before) and is reported: one guard per call, not per update,
+    since under vmap a guard is a select over every leaf of the state."""
+    static_target = target_every % every == 0 and n_updates % target_every == 0
+    block_len = target_every if static_target else (every if n_updates % every == 0 else 1)
+
+    def one(state, key_u, update_actor=None, update_target=None):
+        key_s, key_l = jax.random.split(key_u)
+        return agent.update(state, sample(key_s), key_l, update_actor, update_target,
+                            guard=False)
+
+    def mean_of(ms):
+        return {k: jnp.mean(jnp.stack([m[k] for m in ms if k in m])) for k in ms[0]}
+
+    def actor_block(state, keys, polyak_last=False):
+        ms = []
+        for j in range(every):
+            target = (polyak_last and j == every - 1) if static_target else None
+            state, m = one(state, keys[j], update_actor=j == 0, update_target=target)
+            ms.append(m)
+        return state, mean_of(ms)
+
+    def target_block(state, keys):
+        # `target_every / every` actor blocks, the Polyak step in the last one's last update
+        # (a scan, so the program holds two actor blocks, not `target_every` updates).
+        keys = keys.reshape(-1, every, *keys.shape[1:])
+        state, m_scan = jax.lax.scan(actor_block, state, keys[:-1])
+        state, m_last = actor_block(state, keys[-1], polyak_last=True)
+        return state, jax.tree.map(lambda a, b: (jnp.sum(a) + b) / (a.shape[0] + 1),
+                                   m_scan, m_last)
+
+    if n_updates == 0:
+        return agent_state, {}
+    keys = jax.random.split(key, n_updates)
+    if block_len > 1:
+        body = target_block if static_target else actor_block
+        new, metrics = jax.lax.scan(body, agent_state,
+                                    keys.reshape(-1, block_len, *keys.shape[1:]))
+    else:
+        new, metrics = jax.lax.scan(one, agent_state, keys)
+    metrics = jax.tree.map(jnp.mean, metrics)
+    return keep_if(metrics["train/nonfinite"] == 0, new, agent_state), metrics
+
+
 def make_train(cfg: TrainConfig, env) -> Trainer:
     cfg.validate(env)
     agent = make_agent(cfg.agent, env)
@@ -154,6 +206,7 @@ def make_train(cfg: TrainConfig, env) -> Trainer:
     refine = G.make_refine(cfg.graph, lo, hi)
     n_updates = cfg.updates_per_vector_step
     every = cfg.agent.actor_update_every
+    target_every = cfg.agent.target_update_every
     num_epochs = cfg.num_epochs(env)
     goal_setting_random = cfg.goal_setting == "random"
     eval_thr = float(env.eval_success_threshold)
@@ -259,30 +312,12 @@ def make_train(cfg: TrainConfig, env) -> Trainer:
         return tracker, reached, timeout
 
     def learn(ts: TrainState, key):
-        def one(agent_state, key_u, update_actor=None):
-            key_s, key_l = jax.random.split(key_u)
-            batch = B.sample(cfg.buffer, ts.buffer, key_s, cfg.batch_size, env.reward_threshold)
-            return agent.update(agent_state, batch, key_l, update_actor)
+        def sample(key_s):
+            return B.sample(cfg.buffer, ts.buffer, key_s, cfg.batch_size, env.reward_threshold)
 
-        def block(agent_state, keys):
-            # One actor step per `every` critic steps, decided at trace time: the skipped
-            # actor passes cost nothing (TD3's delay, same steps and keys as `one`).
-            ms = []
-            for j in range(every):
-                agent_state, m = one(agent_state, keys[j], update_actor=j == 0)
-                ms.append(m)
-            return agent_state, {k: jnp.mean(jnp.stack([m[k] for m in ms if k in m]))
-                                 for k in ms[0]}
-
-        if n_updates == 0:
-            return ts, {}
-        keys = jax.random.split(key, n_updates)
-        if n_updates % every == 0:  # every block starts on an actor step (steps % every == 0)
-            agent_state, metrics = jax.lax.scan(block, ts.agent,
-                                                keys.reshape(-1, every, *keys.shape[1:]))
-        else:
-            agent_state, metrics = jax.lax.scan(one, ts.agent, keys)
-        return ts.replace(agent=agent_state), jax.tree.map(jnp.mean, metrics)
+        agent_state, metrics = run_updates(agent, ts.agent, sample, key, n_updates, every,
+                                           target_every)
+        return ts.replace(agent=agent_state), metrics
 
     def train_step(carry, t):
         ts, env_state, tracker = carry
@@ -464,4 +499,4 @@ def make_train(cfg: TrainConfig, env) -> Trainer:
 
 
 __all__ = ["TRACED_FIELDS", "HParams", "TrainState", "Trainer", "Tracker", "default_hparams",
-           "make_train"]
+           "make_train", "run_updates"]

@@ -23,6 +23,7 @@ import envs  # noqa: E402
 from beag_jax.agent import AgentConfig, make_agent  # noqa: E402
 from beag_jax.losses import Transition  # noqa: E402
 from beag_jax.networks import NetworkConfig  # noqa: E402
+from beag_jax.train import run_updates  # noqa: E402
 from benchmarks.common import count_kernels, emit, row, timed  # noqa: E402
 
 
@@ -101,13 +102,15 @@ def main():
     ap.add_argument("--dtype", default="float32", choices=["float32", "bfloat16"],
                     help="networks.compute_dtype (the matmul rate is measured in the same dtype)")
     ap.add_argument("--schedule", default="static", choices=["static", "traced"],
-                    help="TD3's delayed actor step: laid out at trace time (what train.py does "
-                         "for an even update count) or the traced step-count rule")
+                    help="TD3's delays laid out at trace time with one guard per call "
+                         "(train.run_updates, what training runs) or plain traced TD3 steps "
+                         "with a guard each")
     ap.add_argument("--out", default=None)
     a = ap.parse_args()
-    every = AgentConfig().actor_update_every
-    if a.inner % every:
-        ap.error(f"--inner {a.inner}: must be a multiple of actor_update_every ({every})")
+    every, target_every = AgentConfig().actor_update_every, AgentConfig().target_update_every
+    if a.inner % target_every:
+        ap.error(f"--inner {a.inner}: must be a multiple of target_update_every "
+                 f"({target_every}) for the static schedule")
     env = envs.make("antmaze-u")
     net = dataclasses.replace(NetworkConfig(), compute_dtype=a.dtype)
     agent = make_agent(AgentConfig(networks=net), env)
@@ -119,36 +122,39 @@ def main():
             states = jax.vmap(agent.init)(keys)
             batches = jax.vmap(lambda k: fake_batch(k, a.batch, env))(keys)
 
-            def block(st, b, ks):
-                """`every` updates: one with the actor (static) or the traced rule for each."""
-                for j in range(ks.shape[0]):
-                    update_actor = (j == 0) if a.schedule == "static" else None
-                    st = agent.update(st, b, ks[j], update_actor)[0]
-                return st
-
             def many(st, b, k):
-                def body(st, kk):
-                    return block(st, b, kk), None
-
-                ks = jax.random.split(k, a.inner).reshape(a.inner // every, every)
-                return jax.lax.scan(body, st, ks)[0]
+                """`inner` updates on one batch: as train.py runs them (run_updates: static
+                TD3 delays, one guard) or plain traced TD3 steps, each guarded."""
+                if a.schedule == "static":
+                    return run_updates(agent, st, lambda _: b, k, a.inner, every,
+                                       target_every)[0]
+                return jax.lax.scan(lambda s_, kk: (agent.update(s_, b, kk)[0], None), st,
+                                    jax.random.split(k, a.inner))[0]
 
             fn = jax.jit(jax.vmap(many))
             first, run, _ = timed(fn, states, batches, keys, repeats=3)
-            pair_keys = jax.vmap(lambda k: jax.random.split(k, every))(keys)
-            one = jax.jit(jax.vmap(block)).lower(states, batches, pair_keys).compile()
-            cost = one.cost_analysis()
+            compiled = fn.lower(states, batches, keys).compile()
+            cost = compiled.cost_analysis()
             cost = cost[0] if isinstance(cost, list) else cost
-            flops = float(cost.get("flops", float("nan"))) / s / every
-            launches = count_kernels(one.as_text())
+            # XLA's cost analysis counts a loop body once: the FLOPs of one update from
+            # programs of one step with and without the (delayed) actor pass.
+            def step_flops(with_actor):
+                c = jax.jit(jax.vmap(lambda st_, b_, k_: agent.update(
+                    st_, b_, k_, with_actor, False)[0])).lower(states, batches, keys).compile()
+                c = c.cost_analysis()
+                return float((c[0] if isinstance(c, list) else c).get("flops", float("nan")))
+
+            flops = (step_flops(True) + (every - 1) * step_flops(False)) / every / s
+            launches = count_kernels(compiled.as_text())
             ups = a.inner / run
             rows.append(row("agent_update", seeds=s, batch=a.batch, precision=a.precision,
                             dtype=a.dtype, schedule=a.schedule,
                             jit_s=round(first - run, 2), updates_per_s=round(ups, 1),
                             seed_updates_per_s=round(ups * s, 1),
                             flops_per_update=flops,
-                            kernels_per_update=round(launches["total"] / every, 1),
-                            kernel_ops={k: v for k, v in launches.items() if k != "total"},
+                            kernels_per_update=round(launches["total"] / a.inner, 1),
+                            kernel_ops={k: round(v / a.inner, 1) for k, v in launches.items()
+                                        if k != "total"},
                             achieved_tflops=round(flops * s * ups / 1e12, 3),
                             matmul_tflops_f32=round(peak / 1e12, 2),
                             fraction_of_matmul=round(flops * s * ups / peak, 3)))

@@ -76,9 +76,10 @@ _NOT_KERNELS = {"parameter", "constant", "get-tuple-element", "tuple", "bitcast"
 
 def count_kernels(hlo_text: str) -> dict:
     """Instructions that launch work in an optimised HLO module (fusions, library calls,
-    unfused ops), counted in the entry computation and the control flow it reaches (loop
-    bodies and conditions, branches), not inside fused or reduction computations. On a GPU a
-    latency-bound step costs roughly this many launches; it is an estimate, not a trace."""
+    unfused ops) per execution: counted in the entry computation and the control flow it
+    reaches, loop bodies weighted by their known trip counts, the larger branch of a
+    conditional; nothing inside fused or reduction computations. On a GPU a latency-bound
+    program costs roughly this many launches; it is an estimate, not a trace."""
     import re
 
     comps, name, entry = {}, None, None
@@ -90,29 +91,45 @@ def count_kernels(hlo_text: str) -> dict:
             entry = name if head.group(1) else entry
         elif name and line.startswith("  ") and "=" in line:
             comps[name].append(line)
-    counts: dict[str, int] = {}
-    seen, todo = set(), [entry]
-    while todo:
-        c = todo.pop()
-        if c in seen or c not in comps:
-            continue
-        seen.add(c)
-        for ins in comps[c]:
+
+    def callee(ins, key):
+        m = re.search(key + r"=%?([\w.\-]+)", ins)
+        return m.group(1) if m else None
+
+    def add(into, other, times=1):
+        for k, v in other.items():
+            into[k] = into.get(k, 0) + v * times
+
+    memo: dict[str, dict] = {}
+
+    def count(c):
+        if c in memo:
+            return memo[c]
+        memo[c] = {}
+        out: dict[str, int] = {}
+        for ins in comps.get(c, []):
             op = re.search(r"=.*?\s([a-z][\w\-]*)\(", ins)
             if not op:
                 continue
             op = op.group(1)
-            for key in ("body", "condition", "true_computation", "false_computation"):
-                m = re.search(key + r"=%?([\w.\-]+)", ins)
-                if m:
-                    todo.append(m.group(1))
-            m = re.search(r"to_apply=%?([\w.\-]+)", ins)
-            if op == "call" and m:
-                todo.append(m.group(1))
-            m = re.search(r"branch_computations=\{([^}]*)\}", ins)
-            if m:
-                todo.extend(s.strip().lstrip("%") for s in m.group(1).split(","))
-            if op not in _NOT_KERNELS:
-                counts[op] = counts.get(op, 0) + 1
+            if op == "while":
+                trips = re.search(r'"known_trip_count":\{"n":"(\d+)"', ins)
+                n = int(trips.group(1)) if trips else 1
+                add(out, count(callee(ins, "body")), n)
+                add(out, count(callee(ins, "condition")), n)
+            elif op == "call":
+                add(out, count(callee(ins, "to_apply")))
+            elif op == "conditional":
+                m = re.search(r"branch_computations=\{([^}]*)\}", ins)
+                names = ([x.strip().lstrip("%") for x in m.group(1).split(",")] if m else
+                         [callee(ins, "true_computation"), callee(ins, "false_computation")])
+                add(out, max((count(b) for b in names), key=lambda d: sum(d.values()),
+                             default={}))
+            elif op not in _NOT_KERNELS:
+                out[op] = out.get(op, 0) + 1
+        memo[c] = out
+        return out
+
+    counts = dict(count(entry))
     counts["total"] = sum(counts.values())
     return counts

@@ -10,6 +10,7 @@ import sys
 import time
 
 import jax
+import jax.numpy as jnp
 import mujoco
 import numpy as np
 import pytest
@@ -92,6 +93,58 @@ def test_vmap_over_seeds_equals_single_seed_and_is_deterministic(compiled):
     _, again = epoch(init(keys))
     for k in m2:
         np.testing.assert_array_equal(m2[k], again[k])  # bitwise for a fixed key
+
+
+@pytest.mark.parametrize("n_updates", [10, 4, 3])
+def test_static_update_schedules_equal_the_traced_rules(n_updates):
+    """run_updates' layouts (10: actor and Polyak delays static; 4: the actor's; 3: traced)
+    give, over two vector steps, the parameters of plain TD3 steps with the traced rules."""
+    from beag_jax.agent import make_agent
+    from beag_jax.losses import Transition
+    from beag_jax.train import run_updates
+
+    env = envs.make("point-maze-u")
+    agent = make_agent(dataclasses.replace(TINY_AGENT, target_update_every=10), env)
+    data = jax.random.normal(jax.random.key(1), (256, 2 * 4 + 2 + 2))
+
+    def sample(k):
+        rows = data[jax.random.randint(k, (32,), 0, 256)]
+        return Transition(rows[:, :4], jnp.tanh(rows[:, 4:6]), rows[:, 6:10], rows[:, 10:],
+                          -(rows[:, 0] > 0).astype(jnp.float32))
+
+    state = ref = agent.init(jax.random.key(0))
+    fast = jax.jit(lambda s, k: run_updates(agent, s, sample, k, n_updates, 2, 10))
+    step = jax.jit(agent.update)
+    for key in jax.random.split(jax.random.key(2), 2):
+        state, m = fast(state, key)
+        for k in jax.random.split(key, n_updates):
+            k_s, k_l = jax.random.split(k)
+            ref, _ = step(ref, sample(k_s), k_l)
+    assert int(state.steps) == int(ref.steps) == 2 * n_updates
+    assert float(m["train/nonfinite"]) == 0.0
+    for a, b in zip(jax.tree.leaves(ref), jax.tree.leaves(state), strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6)
+    poisoned = jax.jit(lambda s, k: run_updates(
+        agent, s, lambda k_: sample(k_)._replace(reward=jnp.full(32, jnp.nan)), k, n_updates,
+        2, 10))
+    same, m = poisoned(state, jax.random.key(3))
+    assert float(m["train/nonfinite"]) == 1.0
+    for a, b in zip(jax.tree.leaves(state), jax.tree.leaves(same), strict=True):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_nonfinite_updates_are_discarded_and_reported(compiled):
+    """Every batch of the first epoch comes from warm-up episodes; poisoned with NaN, each
+    vector step's updates are thrown away: the agent leaves the epoch exactly as it entered."""
+    _, _, init, epoch = compiled
+    state = init(seed_keys(0, [0]))
+    state = state.replace(buffer=state.buffer.replace(obs=state.buffer.obs * jnp.nan))
+    before = jax.tree.leaves(state.agent)
+    before = [np.asarray(x) for x in before]
+    state, m = epoch(state)
+    assert float(m["train/nonfinite"][0]) == 1.0
+    for a, b in zip(before, jax.tree.leaves(state.agent), strict=True):
+        np.testing.assert_array_equal(a, np.asarray(b))
 
 
 def test_evaluation_does_not_change_training_state(compiled):
