@@ -20,11 +20,20 @@ import json, sys
 from beag_jax import distributed
 if int(sys.argv[3]) > 1:
     distributed.initialize(sys.argv[2], int(sys.argv[3]), int(sys.argv[4]), heartbeat_timeout_s=10)
+import os, time
 from tests.test_train import tiny
 from beag_jax.run import train_run
 cfg = tiny(total_env_steps=80 + int(sys.argv[5]) * 80)  # warm-up + N epochs of 80 steps
+stall = os.environ.get("BEAG_TEST_STALL_AFTER_EPOCH")  # e.g. "1:1" = process 1 after epoch 1
+
+def on_epoch(epoch, rows):
+    # Hold still, checkpoint written, so the test can kill this process at a known point.
+    if stall and stall == f"{sys.argv[4]}:{epoch}":
+        open(os.path.join(sys.argv[1], f"stalled_{sys.argv[4]}"), "w").close()
+        time.sleep(3600)
+
 res = train_run(cfg, sys.argv[1], seeds=[0, 1, 2], progress=False,
-                resume=sys.argv[6] == "1", checkpoint_every=1)
+                resume=sys.argv[6] == "1", checkpoint_every=1, on_epoch=on_epoch)
 print(json.dumps(res.rows))
 """
 
@@ -35,8 +44,10 @@ def _port() -> int:
         return s.getsockname()[1]
 
 
-def _launch(run_dir, nproc, epochs, resume=False, port=None):
+def _launch(run_dir, nproc, epochs, resume=False, port=None, stall=None):
     env = {**os.environ, "JAX_PLATFORMS": "cpu", "XLA_FLAGS": ""}
+    if stall:
+        env["BEAG_TEST_STALL_AFTER_EPOCH"] = stall
     addr = f"localhost:{port or _port()}"
     return [subprocess.Popen([sys.executable, "-c", _SCRIPT, str(run_dir), addr, str(nproc),
                               str(p), str(epochs), "1" if resume else "0"],
@@ -84,13 +95,14 @@ def test_resolve_reads_flags_then_environment(monkeypatch):
 
 def test_two_processes_equal_one_and_resume_after_a_kill(tmp_path):
     single = _rows(_launch(tmp_path / "one", 1, 3))
-    # Two processes, killed: process 1 dies once it checkpointed its first epoch.
-    procs = _launch(tmp_path / "two", 2, 3)
-    ckpt = tmp_path / "two" / "process_001" / "checkpoints" / "1"
+    # Two processes, killed: process 1 dies once it checkpointed its first epoch (it stalls
+    # there, so the kill lands at a known point however fast the epochs run).
+    procs = _launch(tmp_path / "two", 2, 3, stall="1:1")
+    marker = tmp_path / "two" / "stalled_1"
     t0 = time.time()
-    while not ckpt.exists() and time.time() - t0 < 600:
+    while not marker.exists() and procs[1].poll() is None and time.time() - t0 < 600:
         time.sleep(0.2)
-    assert ckpt.exists(), procs[1].communicate()[1][-3000:]
+    assert marker.exists(), procs[1].communicate()[1][-3000:]
     procs[1].kill()
     procs[0].communicate(timeout=600)  # the runtime stops it at the final barrier
     with open(tmp_path / "two" / "process_000" / "metrics.jsonl") as f:
