@@ -144,7 +144,10 @@ def main():
                 c = c.cost_analysis()
                 return float((c[0] if isinstance(c, list) else c).get("flops", float("nan")))
 
-            flops = (step_flops(True) + (every - 1) * step_flops(False)) / every / s
+            if a.schedule == "static":
+                flops = (step_flops(True) + (every - 1) * step_flops(False)) / every / s
+            else:  # the traced rule computes the actor's pass every update
+                flops = step_flops(True) / s
             launches = count_kernels(compiled.as_text())
             ups = a.inner / run
             rows.append(row("agent_update", seeds=s, batch=a.batch, precision=a.precision,
