@@ -96,7 +96,8 @@ def benchmark_tables() -> list[str]:
     out = ["### Speed (from `benchmarks/rows*.jsonl`)", ""]
 
     # Rows written before a column existed ran what that column's default names.
-    defaults = {"schedule": "traced", "dtype": "float32"}
+    defaults = {"schedule": "traced", "dtype": "float32", "kernels_per_update": "-",
+                "share_eval": "-"}
 
     def table(title, name, keys, values):
         """One row per configuration `keys`: a re-measured one replaces its older row (the
@@ -123,8 +124,8 @@ def benchmark_tables() -> list[str]:
           ["env", "batch"], ["steps_per_s"])
     table("Learner update (batch 1024, 3x256 nets):", "agent_update",
           ["seeds", "precision", "dtype", "schedule"],
-          ["updates_per_s", "seed_updates_per_s", "flops_per_update", "fraction_of_matmul",
-           "matmul_tflops_f32"])
+          ["updates_per_s", "seed_updates_per_s", "kernels_per_update", "flops_per_update",
+           "fraction_of_matmul", "matmul_tflops_f32"])
     table("Released-style PyTorch update on the same CPU:", "agent_update_torch_released",
           ["threads"], ["updates_per_s", "jax_over_torch"])
     table("FindPath alone (ms per batched call):", "find_path",
@@ -139,8 +140,8 @@ def benchmark_tables() -> list[str]:
           "find_path_scipy_dijkstra",
           ["capacity", "nodes"], ["run_ms", "find_path_ms_same_window", "scipy_over_find_path"])
     table("Training epoch end to end:", "train_epoch",
-          ["env", "seeds", "num_envs"],
-          ["env_steps_per_s", "jit_s", "share_learner", "share_physics",
+          ["env", "seeds", "num_envs", "updates_per_env_step"],
+          ["env_steps_per_s", "jit_s", "share_learner", "share_physics", "share_eval",
            "share_planner_and_rest"])
     table("Seed sweep over devices and processes (one machine; `bench_scaling.py`):",
           "sweep_scaling", ["env", "seeds", "processes", "devices_per_process"],
