@@ -24,10 +24,10 @@ from beag_jax.networks import MLP  # noqa: E402
 from benchmarks.common import emit, row, timed  # noqa: E402
 
 
-def grid_for_capacity(cap: int):
+def grid_for_capacity(cap: int, max_degree: int = 24):
     side = int(np.floor(np.sqrt(cap * 0.9)))  # leave room for one refinement
     lo, hi = np.zeros(2), np.full(2, float(side))
-    cfg = G.GraphConfig(max_nodes=cap, delta0=1.0, max_degree=24)
+    cfg = G.GraphConfig(max_nodes=cap, delta0=1.0, max_degree=max_degree)
     return cfg, lo, hi, G.init_graph(cfg, lo, hi)
 
 
@@ -38,6 +38,8 @@ def main():
     ap.add_argument("--sweeps", nargs="+", type=int, default=[0],
                     help="PlannerConfig.sweeps_per_check values (0 = auto for the backend)")
     ap.add_argument("--reference", action="store_true", help="networkx and scipy rows (CPU)")
+    ap.add_argument("--max-degree", type=int, default=24,
+                    help="edge slots per node (the 8-neighbour grid uses 8; refinement more)")
     ap.add_argument("--out", default=None)
     a = ap.parse_args()
     mlp = MLP((256, 256, 256), 1)
@@ -48,7 +50,7 @@ def main():
 
     rows = []
     for cap in a.caps:
-        cfg, lo, hi, gs = grid_for_capacity(cap)
+        cfg, lo, hi, gs = grid_for_capacity(cap, a.max_degree)
         n0 = int(gs.num_nodes)
         start, goal = jnp.asarray(lo + 0.3), jnp.asarray(hi - 1.3)
         refine = G.make_refine(cfg, lo, hi)
@@ -78,8 +80,10 @@ def main():
             c2, r2, _ = timed(f2, graphs, keys, repeats=5)
             sw = pcfg.resolved_sweeps()
             rows.append(row("find_path", capacity=cap, nodes=n0, seeds=s, sweeps_per_check=sw,
+                            max_degree=a.max_degree,
                             jit_s=round(c1 - r1, 3), run_ms=round(r1 * 1e3, 3)))
             rows.append(row("find_path_with_weights_and_refine", capacity=cap, nodes=n0,
+                            max_degree=a.max_degree,
                             seeds=s, sweeps_per_check=sw,
                             edges=int(np.sum(np.asarray(gs.neighbors) >= 0)),
                             jit_s=round(c2 - r2, 3), run_ms=round(r2 * 1e3, 3)))
@@ -113,7 +117,8 @@ def main():
                 t_nx.append(t2 - t1)
                 t_sp.append(t3 - t2)
             jax_ms, nx_ms, sp_ms = (float(np.median(t)) * 1e3 for t in (t_jax, t_nx, t_sp))
-            same = dict(capacity=cap, nodes=n0, seeds=1, find_path_ms_same_window=round(jax_ms, 3))
+            same = dict(capacity=cap, nodes=n0, seeds=1, max_degree=a.max_degree,
+                        find_path_ms_same_window=round(jax_ms, 3))
             rows.append(row("find_path_networkx", **same, run_ms=round(nx_ms, 3),
                             networkx_over_find_path=round(nx_ms / jax_ms, 2)))
             rows.append(row("find_path_scipy_dijkstra", **same, run_ms=round(sp_ms, 3),
