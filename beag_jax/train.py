@@ -147,17 +147,23 @@ def run_updates(agent, agent_state: AgentState, sample: Callable, key: jax.Array
     TD3's delays are laid out at trace time when every call starts on a known step count
     (`n_updates` a multiple of the block): the actor on the first of every `every` steps and,
     when `target_every` is a multiple of `every` that divides `n_updates`, the Polyak step on
-    the last of every `target_every`; skipped passes cost nothing. Otherwise the traced
-    step-count rules (same result). A non-finite loss in any step discards all of them (the
-    agent keeps its state from before) and is reported: one guard per call, not per update,
-    since under vmap a guard is a select over every leaf of the state."""
-    static_target = target_every % every == 0 and n_updates % target_every == 0
+    the last of every `target_every` (every update when it is 1); skipped passes cost nothing.
+    Otherwise the traced step-count rules (same result). A non-finite loss in any step
+    discards all of them (the agent keeps its state from before) and is reported: one guard
+    per call, not per update, since under vmap a guard is a select over every leaf of the
+    state."""
+    polyak_always = target_every == 1  # every update: static, no block needed
+    static_target = (not polyak_always and target_every % every == 0
+                     and n_updates % target_every == 0)
     block_len = target_every if static_target else (every if n_updates % every == 0 else 1)
+
+    def target_rule(static):
+        return True if polyak_always else (static if static_target else None)
 
     def one(state, key_u, update_actor=None, update_target=None):
         key_s, key_l = jax.random.split(key_u)
-        return agent.update(state, sample(key_s), key_l, update_actor, update_target,
-                            guard=False)
+        return agent.update(state, sample(key_s), key_l, update_actor,
+                            target_rule(update_target), guard=False)
 
     def mean_of(ms):
         return {k: jnp.mean(jnp.stack([m[k] for m in ms if k in m])) for k in ms[0]}
@@ -165,8 +171,8 @@ def run_updates(agent, agent_state: AgentState, sample: Callable, key: jax.Array
     def actor_block(state, keys, polyak_last=False):
         ms = []
         for j in range(every):
-            target = (polyak_last and j == every - 1) if static_target else None
-            state, m = one(state, keys[j], update_actor=j == 0, update_target=target)
+            state, m = one(state, keys[j], update_actor=j == 0,
+                           update_target=polyak_last and j == every - 1)
             ms.append(m)
         return state, mean_of(ms)
 

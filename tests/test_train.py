@@ -95,16 +95,17 @@ def test_vmap_over_seeds_equals_single_seed_and_is_deterministic(compiled):
         np.testing.assert_array_equal(m2[k], again[k])  # bitwise for a fixed key
 
 
-@pytest.mark.parametrize("n_updates", [10, 4, 3])
-def test_static_update_schedules_equal_the_traced_rules(n_updates):
-    """run_updates' layouts (10: actor and Polyak delays static; 4: the actor's; 3: traced)
-    give, over two vector steps, the parameters of plain TD3 steps with the traced rules."""
+@pytest.mark.parametrize("n_updates,target_every", [(10, 10), (4, 10), (3, 10), (4, 1)])
+def test_static_update_schedules_equal_the_traced_rules(n_updates, target_every):
+    """run_updates' layouts (10: actor and Polyak delays static; 4: the actor's; 3: traced;
+    Polyak every update: static) give, over two vector steps, the parameters of plain TD3
+    steps with the traced rules."""
     from beag_jax.agent import make_agent
     from beag_jax.losses import Transition
     from beag_jax.train import run_updates
 
     env = envs.make("point-maze-u")
-    agent = make_agent(dataclasses.replace(TINY_AGENT, target_update_every=10), env)
+    agent = make_agent(dataclasses.replace(TINY_AGENT, target_update_every=target_every), env)
     data = jax.random.normal(jax.random.key(1), (256, 2 * 4 + 2 + 2))
 
     def sample(k):
@@ -113,7 +114,7 @@ def test_static_update_schedules_equal_the_traced_rules(n_updates):
                           -(rows[:, 0] > 0).astype(jnp.float32))
 
     state = ref = agent.init(jax.random.key(0))
-    fast = jax.jit(lambda s, k: run_updates(agent, s, sample, k, n_updates, 2, 10))
+    fast = jax.jit(lambda s, k: run_updates(agent, s, sample, k, n_updates, 2, target_every))
     step = jax.jit(agent.update)
     for key in jax.random.split(jax.random.key(2), 2):
         state, m = fast(state, key)
@@ -126,7 +127,7 @@ def test_static_update_schedules_equal_the_traced_rules(n_updates):
         np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6)
     poisoned = jax.jit(lambda s, k: run_updates(
         agent, s, lambda k_: sample(k_)._replace(reward=jnp.full(32, jnp.nan)), k, n_updates,
-        2, 10))
+        2, target_every))
     same, m = poisoned(state, jax.random.key(3))
     assert float(m["train/nonfinite"]) == 1.0
     for a, b in zip(jax.tree.leaves(state), jax.tree.leaves(same), strict=True):
