@@ -105,11 +105,11 @@ def make_agent(cfg: AgentConfig, env) -> Agent:
         """One TD3 step. `update_actor`: None = the delayed rule on the step count (the actor
         grads are computed every step and applied every `actor_update_every`-th, because under
         vmap the count is traced); a static True/False is decided at trace time, so False
-        skips the actor's forward and backward passes entirely (see train.py's `learn`).
+        skips the actor's forward and backward passes entirely (see train.run_updates).
         `update_target` likewise for the Polyak step (None = every `target_update_every`-th
         step by the count; False skips it).
         `guard`: a non-finite loss leaves the state as it was. A caller that runs many updates
-        in a row may pass False and guard the whole run once (train.py's `learn` does: under
+        in a row may pass False and guard the whole run once (train.run_updates does: under
         vmap the guard is a select over every leaf of the state, a kernel per leaf on a GPU)."""
         (c_loss, c_metrics), c_grads = jax.value_and_grad(losses.critic_loss, has_aux=True)(
             state.critic, state.target_actor, state.target_critic, batch, key, nets,

@@ -54,6 +54,9 @@ def config_from_dict(d: dict) -> TrainConfig:
     from beag_jax.planner import PlannerConfig
 
     d = dict(d)
+    # Runs written before `warmup_envs` existed warmed up `num_envs` episodes at a time: keep
+    # that, so a resumed old run counts its steps and epochs as it did.
+    d.setdefault("warmup_envs", d.get("num_envs"))
     agent = dict(d.pop("agent"))
     agent["networks"] = NetworkConfig(
         **{**agent["networks"], "hidden": tuple(agent["networks"]["hidden"])})

@@ -189,6 +189,18 @@ def test_integrator_reaches_the_mujoco_model():
             mujoco.mjtIntegrator.mjINT_RK4)
 
 
+def test_config_json_round_trip_and_older_runs():
+    from beag_jax.run import config_from_dict, config_to_dict
+
+    cfg = dataclasses.replace(get_preset("paper", "antmaze-u", envs.make("antmaze-u")),
+                              integrator="Euler", warmup_envs=64)
+    d = json.loads(json.dumps(config_to_dict(cfg)))
+    assert config_from_dict(d) == cfg
+    del d["warmup_envs"], d["integrator"]  # a config.json from before these fields
+    old = config_from_dict(d)
+    assert old.warmup_envs == old.num_envs and old.integrator is None
+
+
 def test_unknown_preset():
     with pytest.raises(ValueError, match="preset"):
         get_preset("fastest", "point-maze-u", envs.make("point-maze-u"))
