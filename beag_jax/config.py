@@ -21,7 +21,6 @@ from beag_jax.planner import PlannerConfig
 EDGE_WEIGHTS = ("critic", "euclidean", "constant")
 REFINE_TRIGGERS = ("path", "released")
 PRESETS = ("paper", "released-code")
-INTEGRATORS = ("RK4", "Euler", "implicitfast")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -122,6 +121,8 @@ class TrainConfig:
                 f"env={self.env!r}; allowed: {', '.join(envs_registry.list_envs())}"
             )
         if self.integrator is not None:
+            from envs.base import INTEGRATORS
+
             if self.integrator not in INTEGRATORS:
                 raise ValueError(f"integrator={self.integrator!r}; allowed: None (the env's "
                                  f"own), {', '.join(INTEGRATORS)}")

@@ -144,8 +144,7 @@ class AntMaze(GoalEnv):
         self._check_goal_setting(goal_setting)
         if layout not in LAYOUTS:
             raise ValueError(f"layout={layout!r}; allowed: {sorted(LAYOUTS)}")
-        if integrator not in ("RK4", "Euler", "implicitfast"):
-            raise ValueError(f"integrator={integrator!r}; allowed: RK4, Euler, implicitfast")
+        self._check_integrator(integrator)
         if frame_skip < 1 or max_episode_steps < 1:
             raise ValueError(
                 f"frame_skip={frame_skip}, max_episode_steps={max_episode_steps}; both must be >= 1"

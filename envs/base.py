@@ -17,6 +17,8 @@ import numpy as np
 from brax.envs.base import Env, State
 
 GOAL_SETTINGS = ("fixed", "random")
+INTEGRATORS = ("RK4", "Euler", "implicitfast")
+"""MuJoCo integrators the MJX models accept (RK4 is the released one)."""
 
 
 class GoalEnv(Env, abc.ABC):
@@ -39,6 +41,11 @@ class GoalEnv(Env, abc.ABC):
     def _check_goal_setting(self, goal_setting: str) -> None:
         if goal_setting not in GOAL_SETTINGS:
             raise ValueError(f"goal_setting={goal_setting!r}; allowed: {GOAL_SETTINGS}")
+
+    @staticmethod
+    def _check_integrator(integrator: str) -> None:
+        if integrator not in INTEGRATORS:
+            raise ValueError(f"integrator={integrator!r}; allowed: {', '.join(INTEGRATORS)}")
 
     @abc.abstractmethod
     def achieved_goal(self, obs: jax.Array) -> jax.Array:

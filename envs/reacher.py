@@ -136,8 +136,7 @@ class Reacher3DWall(GoalEnv):
     def __init__(self, goal_setting: str = "fixed", max_episode_steps: int = 100,
                  frame_skip: int = 2, integrator: str = "RK4"):
         self._check_goal_setting(goal_setting)
-        if integrator not in ("RK4", "Euler", "implicitfast"):
-            raise ValueError(f"integrator={integrator!r}; allowed: RK4, Euler, implicitfast")
+        self._check_integrator(integrator)
         if max_episode_steps < 1 or frame_skip < 1:
             raise ValueError(
                 f"max_episode_steps={max_episode_steps}, frame_skip={frame_skip}; both >= 1"
