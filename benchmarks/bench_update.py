@@ -133,9 +133,7 @@ def main():
 
             fn = jax.jit(jax.vmap(many))
             first, run, _ = timed(fn, states, batches, keys, repeats=3)
-            compiled = fn.lower(states, batches, keys).compile()
-            cost = compiled.cost_analysis()
-            cost = cost[0] if isinstance(cost, list) else cost
+            compiled = fn.lower(states, batches, keys).compile()  # for its launch count
             # XLA's cost analysis counts a loop body once: the FLOPs of one update from
             # programs of one step with and without the (delayed) actor pass.
             def step_flops(with_actor):
