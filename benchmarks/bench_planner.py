@@ -24,7 +24,7 @@ from beag_jax.networks import MLP  # noqa: E402
 from benchmarks.common import emit, row, timed  # noqa: E402
 
 
-def grid_for_capacity(cap: int, max_degree: int = 24):
+def grid_for_capacity(cap: int, max_degree: int = 32):
     side = int(np.floor(np.sqrt(cap * 0.9)))  # leave room for one refinement
     lo, hi = np.zeros(2), np.full(2, float(side))
     cfg = G.GraphConfig(max_nodes=cap, delta0=1.0, max_degree=max_degree)
@@ -38,8 +38,9 @@ def main():
     ap.add_argument("--sweeps", nargs="+", type=int, default=[0],
                     help="PlannerConfig.sweeps_per_check values (0 = auto for the backend)")
     ap.add_argument("--reference", action="store_true", help="networkx and scipy rows (CPU)")
-    ap.add_argument("--max-degree", type=int, default=24,
-                    help="edge slots per node (the 8-neighbour grid uses 8; refinement more)")
+    ap.add_argument("--max-degree", type=int, default=32,
+                    help="edge slots per node (32 = the trainer's 2-D default; the 8-neighbour "
+                         "grid uses 8, refinements more)")
     ap.add_argument("--out", default=None)
     a = ap.parse_args()
     mlp = MLP((256, 256, 256), 1)
@@ -100,11 +101,25 @@ def main():
                                               w[rr, cc].tolist(), strict=True))
             src, dst = 0, n0 - 1
             mat = sp.csr_matrix((w[rr, cc], (rr, nb[rr, cc])), shape=(cap, cap))
+            pos = np.asarray(gs.pos)[:n0]
+            start_np, goal_np = np.asarray(start), np.asarray(goal)
+
+            def released_query():
+                # One FindPath as the released code runs it (reference §4.3 steps 1, 4, 5, 9):
+                # copy H, attach 'start' and 'goal' within radius 2 (vectorised here, which
+                # flatters it), then networkx's bidirectional Dijkstra.
+                h = graph.copy()
+                near_s = np.nonzero(np.linalg.norm(pos - start_np, axis=-1) < 2.0)[0]
+                near_g = np.nonzero(np.linalg.norm(pos - goal_np, axis=-1) < 2.0)[0]
+                h.add_weighted_edges_from(("start", int(i), 1.0) for i in near_s)
+                h.add_weighted_edges_from((int(i), "goal", 1.0) for i in near_g)
+                return nx.shortest_path(h, "start", "goal", weight="weight")
+
             # This CPU's speed drifts by up to 2x over minutes, so the three are timed
             # interleaved, call by call, and each row carries the ratio from the same window.
             one = jax.jit(find_only_1)
             jax.block_until_ready(one(gs))
-            t_jax, t_nx, t_sp = [], [], []
+            t_jax, t_nx, t_sp, t_rel = [], [], [], []
             for _ in range(30):
                 t0 = time.perf_counter()
                 jax.block_until_ready(one(gs))
@@ -113,17 +128,22 @@ def main():
                 t2 = time.perf_counter()
                 dijkstra(mat, directed=True, indices=src)
                 t3 = time.perf_counter()
+                released_query()
+                t_rel.append(time.perf_counter() - t3)
                 t_jax.append(t1 - t0)
                 t_nx.append(t2 - t1)
                 t_sp.append(t3 - t2)
-            jax_ms, nx_ms, sp_ms = (float(np.median(t)) * 1e3 for t in (t_jax, t_nx, t_sp))
+            jax_ms, nx_ms, sp_ms, rel_ms = (
+                float(np.median(t)) * 1e3 for t in (t_jax, t_nx, t_sp, t_rel))
             same = dict(capacity=cap, nodes=n0, seeds=1, max_degree=a.max_degree,
                         find_path_ms_same_window=round(jax_ms, 3))
             rows.append(row("find_path_networkx", **same, run_ms=round(nx_ms, 3),
                             networkx_over_find_path=round(nx_ms / jax_ms, 2)))
             rows.append(row("find_path_scipy_dijkstra", **same, run_ms=round(sp_ms, 3),
                             scipy_over_find_path=round(sp_ms / jax_ms, 2)))
-            emit(rows[-2:], a.out)
+            rows.append(row("find_path_networkx_released_query", **same, run_ms=round(rel_ms, 3),
+                            released_query_over_find_path=round(rel_ms / jax_ms, 2)))
+            emit(rows[-3:], a.out)
 
 
 if __name__ == "__main__":
