@@ -100,6 +100,7 @@ def main():
                 c_sps = bench_c_rollout(e.xml, 16, a.steps, getattr(e, "frame_skip", 5),
                                         e.action_size)
                 rows.append(row("env_step_c_mujoco_rollout", env=label, batch=16,
+                                integrator=rows[-1]["integrator"],  # the same model's XML
                                 threads=1, steps_per_s=round(c_sps, 1)))
                 emit(rows[-1:], a.out)
 

@@ -121,7 +121,7 @@ def benchmark_tables() -> list[str]:
     table("Env steps/s (random actions, compile apart):", "env_step",
           ["env", "integrator", "batch"], ["steps_per_s", "jit_s"])
     table("C MuJoCo `rollout`, one thread, same model:", "env_step_c_mujoco_rollout",
-          ["env", "batch"], ["steps_per_s"])
+          ["env", "integrator", "batch"], ["steps_per_s"])
     table("Learner update (batch 1024, 3x256 nets):", "agent_update",
           ["seeds", "precision", "dtype", "schedule"],
           ["updates_per_s", "seed_updates_per_s", "kernels_per_update", "flops_per_update",
