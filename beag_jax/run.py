@@ -236,7 +236,9 @@ def _train_seeds(cfg: TrainConfig, run_dir: str, seed_list: list[int],
     t0 = time.time()
     state = jax.block_until_ready(init_fn(keys, hp))
     init_s = time.time() - t0
-    mgr = checkpoint.manager(os.path.join(run_dir, "checkpoints"))
+    # (no checkpoints folder at all for a run that keeps none)
+    mgr = (checkpoint.manager(os.path.join(run_dir, "checkpoints"))
+           if save_checkpoints or resume else None)
     start_epoch = 0
     if resume:
         restored, step = checkpoint.restore(mgr, state)
@@ -299,7 +301,8 @@ def _train_seeds(cfg: TrainConfig, run_dir: str, seed_list: list[int],
     if bar is not None:
         bar.close()
     writer.close()
-    mgr.close()
+    if mgr is not None:
+        mgr.close()
     result = RunResult(run_dir, writer.rows, epochs_done, stopped, time.time() - t0, compile_s)
     info = {"device": jax.devices()[0].device_kind, "platform": jax.devices()[0].platform,
             "num_devices": jax.local_device_count(), "jax": jax.__version__,

@@ -83,6 +83,7 @@ def test_run_sweep_writes_one_run_per_static_value_and_a_summary(tmp_path):
                            [0], max_epochs=1, save_checkpoints=False, progress=False)
     runs = sorted(p.name for p in tmp_path.iterdir() if p.is_dir())
     assert runs == ["batch_size=16", "batch_size=32"]
+    assert not any((tmp_path / r / "checkpoints").exists() for r in runs)  # none were asked for
     with open(path) as f:
         rows = list(csv.DictReader(f))
     assert sorted((r["batch_size"], r["tau_n"]) for r in rows) == [
