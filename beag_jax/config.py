@@ -20,6 +20,7 @@ from beag_jax.planner import PlannerConfig
 
 EDGE_WEIGHTS = ("critic", "euclidean", "constant")
 REFINE_TRIGGERS = ("path", "released")
+FAILURE_RULES = ("per_round", "per_env")
 PRESETS = ("paper", "released-code")
 
 
@@ -53,6 +54,14 @@ class TrainConfig:
     """A waypoint not reached within tau_t steps is a failure (paper: 200; released: 100)."""
     tau_n: int = 3
     """A node is cut once it failed more than tau_n times and was never reached."""
+    failure_rule: str = "per_round"
+    """How the failures of parallel envs add up in n^a (Algorithm 1). 'per_round': a round of
+    num_envs parallel episodes adds, per node, the most times any one env failed it in that
+    round, which is Algorithm 1's count when num_envs = 1; envs that chase the same node with
+    the same policy at the same time are one sequence of tries, not num_envs, so tau_n still
+    spans several rounds of learning. 'per_env': every env's timeout counts (num_envs envs
+    timing out on a node together add num_envs, and a fresh policy can cut free nodes in its
+    first round)."""
     reach_radius: float | None = None
     """A waypoint is reached within this distance; None = the env's delta_r (0.5 Ant)."""
     edge_weights: str = "critic"
@@ -150,6 +159,8 @@ class TrainConfig:
             raise ValueError(
                 f"refine_trigger={self.refine_trigger!r}; allowed: {REFINE_TRIGGERS}"
             )
+        if self.failure_rule not in FAILURE_RULES:
+            raise ValueError(f"failure_rule={self.failure_rule!r}; allowed: {FAILURE_RULES}")
         if self.updates_per_env_step < 0:
             raise ValueError(f"updates_per_env_step={self.updates_per_env_step}; must be >= 0")
         if self.reach_radius is not None and not self.reach_radius > 0:

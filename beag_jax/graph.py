@@ -261,9 +261,24 @@ def record_outcomes(
     result does not depend on the order of the environments.
     """
     n = gs.active.shape[0]
-    idx = jnp.where(reached | failed, node, n)  # n = out of range -> dropped
-    attempts = gs.attempts.at[idx].add(1, mode="drop")
-    successes = gs.successes.at[jnp.where(reached, node, n)].add(1, mode="drop")
+    per_node = jnp.zeros(n, jnp.int32)
+    return record_counts(
+        gs,
+        per_node.at[jnp.where(reached, node, n)].add(1, mode="drop"),
+        per_node.at[jnp.where(failed & ~reached, node, n)].add(1, mode="drop"),
+        tau_n,
+    )
+
+
+def record_counts(
+    gs: GraphState, reached: jax.Array, failed: jax.Array, tau_n: jax.Array | int
+) -> GraphState:
+    """`record_outcomes` with the events already counted per node: reached, failed (N,) int32.
+
+    n^a += reached + failed, n^s += reached, then the cut rule (Algorithm 3) once.
+    """
+    attempts = gs.attempts + reached + failed
+    successes = gs.successes + reached
     cut = gs.cut | (gs.active & (attempts > tau_n) & (successes == 0))
     return gs.replace(attempts=attempts, successes=successes, cut=cut)
 

@@ -57,6 +57,8 @@ def config_from_dict(d: dict) -> TrainConfig:
     # Runs written before `warmup_envs` existed warmed up `num_envs` episodes at a time: keep
     # that, so a resumed old run counts its steps and epochs as it did.
     d.setdefault("warmup_envs", d.get("num_envs"))
+    # ... and before `failure_rule` existed, every env's failure counted.
+    d.setdefault("failure_rule", "per_env")
     agent = dict(d.pop("agent"))
     agent["networks"] = NetworkConfig(
         **{**agent["networks"], "hidden": tuple(agent["networks"]["hidden"])})

@@ -52,6 +52,8 @@ class Tracker:
     timer: jax.Array  # (E,) int32, chase time t_tr
     removed: jax.Array  # (E, N) bool, nodes removed for this episode (H')
     replan: jax.Array  # (E,) int32, replan priority before acting (0 = keep the path)
+    fails: jax.Array  # (E, N) int32, times each env failed each node this episode
+    round_fails: jax.Array  # (N,) int32, max over envs of `fails`: what n^a got this round
 
 
 TRACED_FIELDS = ("tau_n", "tau_t", "reach_radius")
@@ -112,6 +114,26 @@ def _splice(path: P.Path, new: P.Path, rows, take) -> P.Path:
         take_b = take.reshape(take.shape + (1,) * (b.ndim - 1))
         return a.at[rows].set(jnp.where(take_b, b, a[rows]))
     return jax.tree.map(put, path, new)
+
+
+def round_failures(tracker: Tracker, node: jax.Array, failed: jax.Array):
+    """Failures to add to n^a under `failure_rule='per_round'` (Algorithm 1 across envs).
+
+    The episodes of one round run in parallel with one policy, so a node's failures in the
+    round count as those of its most-failing env: with one env this is Algorithm 1's count, and
+    num_envs envs timing out on a node together add 1, not num_envs.
+
+    Args: node (E,) int32, each env's waypoint; failed (E,) bool, it timed out this step.
+    Returns the tracker and the (N,) int32 failures to add this step.
+    """
+    n = tracker.round_fails.shape[0]
+    rows = jnp.arange(node.shape[0])
+    at = jnp.where(failed & (node >= 0), node, n)  # n: dropped (a -1 would wrap around)
+    fails = tracker.fails.at[rows, at].add(1, mode="drop")
+    mine = fails[rows, jnp.clip(node, 0, n - 1)]
+    round_fails = tracker.round_fails.at[at].max(mine, mode="drop")
+    return (tracker.replace(fails=fails, round_fails=round_fails),
+            round_fails - tracker.round_fails)
 
 
 def replan_where_needed(find_path, graph, tracker: Tracker, env_state, cap: int | None = None):
@@ -339,7 +361,13 @@ def make_train(cfg: TrainConfig, env) -> Trainer:
         attempted = tracker.timer == 0
         tracker, reached, timeout = advance_tracker(ts.hparams, tracker, achieved, target, node,
                                                     on_node)
-        graph = G.record_outcomes(ts.graph, node, reached, timeout, ts.hparams.tau_n)
+        if cfg.failure_rule == "per_round":
+            tracker, failed = round_failures(tracker, node, timeout)
+            reached_n = jnp.zeros(n, jnp.int32).at[jnp.where(reached, node, n)].add(
+                1, mode="drop")
+            graph = G.record_counts(ts.graph, reached_n, failed, ts.hparams.tau_n)
+        else:
+            graph = G.record_outcomes(ts.graph, node, reached, timeout, ts.hparams.tau_n)
         # Remember a real state for each reached node (lowest env index wins, deterministic).
         who = jnp.full(n + 1, e, jnp.int32).at[jnp.where(reached, node, n)].min(jnp.arange(e))
         writer = reached & (who[jnp.maximum(node, 0)] == jnp.arange(e))
@@ -362,7 +390,8 @@ def make_train(cfg: TrainConfig, env) -> Trainer:
             length=jnp.zeros(num, jnp.int32), cost=jnp.zeros(num), status=jnp.zeros(num, jnp.int32),
         )
         return Tracker(path=empty, index=jnp.zeros(num, jnp.int32), timer=jnp.zeros(num, jnp.int32),
-                       removed=jnp.zeros((num, n), bool), replan=jnp.ones(num, jnp.int32))
+                       removed=jnp.zeros((num, n), bool), replan=jnp.ones(num, jnp.int32),
+                       fails=jnp.zeros((num, n), jnp.int32), round_fails=jnp.zeros(n, jnp.int32))
 
     def train_episode(ts: TrainState, _):
         key, key_reset = jax.random.split(ts.key)

@@ -171,6 +171,7 @@ def test_evaluation_does_not_change_training_state(compiled):
     ({"agent": AgentConfig(lr_critic=0.0)}, "lr_critic"),
     ({"integrator": "Verlet"}, "integrator"),
     ({"warmup_envs": 15}, "warmup_envs"),
+    ({"failure_rule": "per_step"}, "failure_rule"),
     ({"integrator": "Euler"}, "integrator"),  # point-maze-u has no MuJoCo model
 ])
 def test_bad_configs_are_refused_before_compiling(kw, field):
@@ -196,9 +197,10 @@ def test_config_json_round_trip_and_older_runs():
                               integrator="Euler", warmup_envs=64)
     d = json.loads(json.dumps(config_to_dict(cfg)))
     assert config_from_dict(d) == cfg
-    del d["warmup_envs"], d["integrator"]  # a config.json from before these fields
+    del d["warmup_envs"], d["integrator"], d["failure_rule"]  # from before these fields
     old = config_from_dict(d)
     assert old.warmup_envs == old.num_envs and old.integrator is None
+    assert old.failure_rule == "per_env"  # what those runs counted
 
 
 def test_unknown_preset():
@@ -359,7 +361,8 @@ def test_bounded_replanning_serves_highest_priority_first():
                  length=jnp.ones(e, jnp.int32), cost=jnp.zeros(e), status=jnp.zeros(e, jnp.int32))
     tracker = Tracker(path=old, index=jnp.full(e, 1, jnp.int32), timer=jnp.full(e, 9, jnp.int32),
                       removed=jnp.zeros((e, n), bool),
-                      replan=jnp.array([1, 0, 2, 1, 2], jnp.int32))
+                      replan=jnp.array([1, 0, 2, 1, 2], jnp.int32),
+                      fails=jnp.zeros((e, n), jnp.int32), round_fails=jnp.zeros(n, jnp.int32))
 
     def find_path(graph, start, goal, removed):  # marks the env it served by its start x
         i = start[0].astype(jnp.int32)
@@ -397,3 +400,75 @@ def test_capped_replanning_trains(compiled):
     assert np.isfinite(np.asarray(m["actor/loss"])).all()
     assert np.isfinite(np.asarray(m["eval/final_dist"])).all()
     assert int(m["train/waypoints_reached"][0]) + int(m["train/waypoint_timeouts"][0]) > 0
+
+
+def _tracker_for_counting(e, n):
+    import jax.numpy as jnp
+
+    from beag_jax import planner as P
+    from beag_jax.train import Tracker
+
+    path = P.Path(nodes=jnp.full((e, 1), -1, jnp.int32), waypoints=jnp.zeros((e, 1, 2)),
+                  length=jnp.zeros(e, jnp.int32), cost=jnp.zeros(e), status=jnp.zeros(e, jnp.int32))
+    return Tracker(path=path, index=jnp.zeros(e, jnp.int32), timer=jnp.zeros(e, jnp.int32),
+                   removed=jnp.zeros((e, n), bool), replan=jnp.zeros(e, jnp.int32),
+                   fails=jnp.zeros((e, n), jnp.int32), round_fails=jnp.zeros(n, jnp.int32))
+
+
+def test_round_failures_count_the_most_failing_env_per_node():
+    """failure_rule='per_round', hand-worked: three envs failing node 2 together add 1; a second
+    failure by one env adds 1 more; another env's second failure of it then adds nothing."""
+    import jax.numpy as jnp
+
+    from beag_jax.train import round_failures
+
+    tr = _tracker_for_counting(3, 4)
+    steps = [  # (waypoint per env, timed out per env) -> failures added per node
+        ([2, 2, 2], [True, True, True], [0, 0, 1, 0]),
+        ([2, 1, 0], [True, True, False], [0, 1, 1, 0]),
+        ([3, 3, 2], [False, False, True], [0, 0, 0, 0]),
+        ([-1, 0, 0], [False, True, True], [1, 0, 0, 0]),
+    ]
+    for node, failed, want in steps:
+        tr, added = round_failures(tr, jnp.array(node, jnp.int32), jnp.array(failed))
+        np.testing.assert_array_equal(added, want)
+    np.testing.assert_array_equal(tr.round_fails, [1, 1, 2, 0])
+
+
+def test_round_failures_with_one_env_is_algorithm_1s_count():
+    """With num_envs = 1 the rule adds exactly the env's failures (Algorithm 1), so both
+    failure rules agree; over random event streams."""
+    import jax.numpy as jnp
+
+    from beag_jax.train import round_failures
+
+    rng = np.random.default_rng(0)
+    tr = _tracker_for_counting(1, 6)
+    for _ in range(200):
+        node = rng.integers(-1, 6, size=1)
+        failed = rng.random(1) < 0.5
+        tr, added = round_failures(tr, jnp.array(node, jnp.int32), jnp.array(failed))
+        want = np.zeros(6, int)
+        if failed[0] and node[0] >= 0:
+            want[node[0]] = 1
+        np.testing.assert_array_equal(added, want)
+
+
+def test_failure_rules_agree_with_one_env_and_differ_with_many():
+    """One env: 'per_round' and 'per_env' give the same run bitwise (both are Algorithm 1).
+    Four envs from the same start, whose timeouts on shared waypoints coincide: per_env
+    counts more attempts in total than per_round, which still counts some."""
+    def first_epoch(rule, num_envs):
+        cfg = tiny(failure_rule=rule, num_envs=num_envs, episodes_per_epoch=num_envs, tau_t=5,
+                   warmup_envs=num_envs)
+        tr = make_train(cfg, _env(cfg))
+        state = jax.jit(jax.vmap(tr.init))(seed_keys(0, [0]))
+        return jax.jit(jax.vmap(tr.epoch))(state)[0]
+
+    one_round, one_env = first_epoch("per_round", 1), first_epoch("per_env", 1)
+    for a, b in zip(jax.tree.leaves(one_round), jax.tree.leaves(one_env), strict=True):
+        if not jax.dtypes.issubdtype(a.dtype, jax.dtypes.prng_key):
+            np.testing.assert_array_equal(a, b)
+    many_round, many_env = first_epoch("per_round", 4), first_epoch("per_env", 4)
+    a_round, a_env = np.asarray(many_round.graph.attempts), np.asarray(many_env.graph.attempts)
+    assert a_env.sum() > a_round.sum() > 0
