@@ -56,6 +56,8 @@ def summarize(run_dir: str) -> str:
         f"updates/env step {cfg['updates_per_env_step']}, batch {cfg['batch_size']}, "
         f"tau_t {cfg['tau_t']}, delta0 {cfg['graph']['delta0']}, "
         f"edge weights {cfg['edge_weights']}, goal setting {cfg['goal_setting']}, "
+        # (runs from before failure_rule existed summed every env's failures)
+        f"failures counted {cfg.get('failure_rule', 'per_env')}, "
         f"network compute dtype "
         f"{cfg['agent']['networks'].get('compute_dtype', 'float32')}",
         f"- final evaluation success (final distance <= env rule): {succ.mean():.2f} +- "
@@ -73,6 +75,8 @@ def summarize(run_dir: str) -> str:
         total = info["steps_per_epoch_per_seed"] * len(meta["seeds"])
         lines.append(f"- speed after compilation: {steady:.1f} s per epoch of {total:,} env steps "
                      f"summed over seeds = {total / steady:,.0f} env steps/s")
+    if info.get("git_sha"):
+        lines.append(f"- commit: {info['git_sha']}")
     if info.get("stopped_early_reason"):
         lines.append(f"- stopped early: {info['stopped_early_reason']}")
     elif last_epoch < meta.get("num_epochs", last_epoch):
@@ -122,7 +126,8 @@ def benchmark_tables() -> list[str]:
           ["env", "integrator", "batch"], ["steps_per_s", "jit_s"])
     table("C MuJoCo `rollout`, one thread, same model:", "env_step_c_mujoco_rollout",
           ["env", "integrator", "batch"], ["steps_per_s"])
-    table("Learner update (batch 1024, 3x256 nets):", "agent_update",
+    table("Learner update (batch 1024, 3x256 nets; matmul_tflops_f32 is a 4096^3 matmul timed "
+          "in the row's dtype, the rate fraction_of_matmul divides by):", "agent_update",
           ["seeds", "precision", "dtype", "schedule"],
           ["updates_per_s", "seed_updates_per_s", "kernels_per_update", "flops_per_update",
            "fraction_of_matmul", "matmul_tflops_f32"])
