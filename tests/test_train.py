@@ -454,21 +454,26 @@ def test_round_failures_with_one_env_is_algorithm_1s_count():
         np.testing.assert_array_equal(added, want)
 
 
-def test_failure_rules_agree_with_one_env_and_differ_with_many():
-    """One env: 'per_round' and 'per_env' give the same run bitwise (both are Algorithm 1).
-    Four envs from the same start, whose timeouts on shared waypoints coincide: per_env
-    counts more attempts in total than per_round, which still counts some."""
-    def first_epoch(rule, num_envs):
-        cfg = tiny(failure_rule=rule, num_envs=num_envs, episodes_per_epoch=num_envs, tau_t=5,
-                   warmup_envs=num_envs)
-        tr = make_train(cfg, _env(cfg))
-        state = jax.jit(jax.vmap(tr.init))(seed_keys(0, [0]))
-        return jax.jit(jax.vmap(tr.epoch))(state)[0]
+def _first_epoch(rule, num_envs):
+    cfg = tiny(failure_rule=rule, num_envs=num_envs, episodes_per_epoch=num_envs, tau_t=5,
+               warmup_envs=num_envs)
+    tr = make_train(cfg, _env(cfg))
+    state = jax.jit(jax.vmap(tr.init))(seed_keys(0, [0]))
+    return jax.jit(jax.vmap(tr.epoch))(state)[0]
 
-    one_round, one_env = first_epoch("per_round", 1), first_epoch("per_env", 1)
+
+def test_failure_rule_reaches_the_trainer():
+    """Four envs from the same start, whose timeouts on shared waypoints coincide: 'per_env'
+    counts more attempts in total than 'per_round', which still counts some."""
+    a_round = np.asarray(_first_epoch("per_round", 4).graph.attempts)
+    a_env = np.asarray(_first_epoch("per_env", 4).graph.attempts)
+    assert a_env.sum() > a_round.sum() > 0
+
+
+@pytest.mark.slow
+def test_failure_rules_agree_with_one_env():
+    """One env: 'per_round' and 'per_env' give the same run bitwise (both are Algorithm 1)."""
+    one_round, one_env = _first_epoch("per_round", 1), _first_epoch("per_env", 1)
     for a, b in zip(jax.tree.leaves(one_round), jax.tree.leaves(one_env), strict=True):
         if not jax.dtypes.issubdtype(a.dtype, jax.dtypes.prng_key):
             np.testing.assert_array_equal(a, b)
-    many_round, many_env = first_epoch("per_round", 4), first_epoch("per_env", 4)
-    a_round, a_env = np.asarray(many_round.graph.attempts), np.asarray(many_env.graph.attempts)
-    assert a_env.sum() > a_round.sum() > 0
