@@ -54,14 +54,13 @@ class TrainConfig:
     """A waypoint not reached within tau_t steps is a failure (paper: 200; released: 100)."""
     tau_n: int = 3
     """A node is cut once it failed more than tau_n times and was never reached."""
-    failure_rule: str = "per_round"
-    """How the failures of parallel envs add up in n^a (Algorithm 1). 'per_round': a round of
-    num_envs parallel episodes adds, per node, the most times any one env failed it in that
-    round, which is Algorithm 1's count when num_envs = 1; envs that chase the same node with
-    the same policy at the same time are one sequence of tries, not num_envs, so tau_n still
-    spans several rounds of learning. 'per_env': every env's timeout counts (num_envs envs
-    timing out on a node together add num_envs, and a fresh policy can cut free nodes in its
-    first round)."""
+    failure_rule: str = "per_env"
+    """How the failures of parallel envs add up in n^a (Algorithm 1); with one env both rules
+    are Algorithm 1's count. 'per_env': every env's timeout counts (num_envs envs timing out
+    on a node together add num_envs). 'per_round': a round of num_envs parallel episodes adds,
+    per node, the most times any one env failed it in that round, so tau_n spans several
+    rounds of learning; cuts then come later, of unreachable nodes too (README: measured on
+    the point maze, where it learned slower; untested on AntMaze)."""
     reach_radius: float | None = None
     """A waypoint is reached within this distance; None = the env's delta_r (0.5 Ant)."""
     edge_weights: str = "critic"

@@ -160,6 +160,25 @@ def benchmark_tables() -> list[str]:
     return out
 
 
+def sweep_table(summary: str, sweep_dir: str) -> str:
+    """summary.csv as a table, with the card and commit of the sweep's runs."""
+    import csv
+
+    rows = list(csv.DictReader(open(summary)))
+    infos = [json.load(open(p)) for p in glob.glob(os.path.join(sweep_dir, "*", "run_info.json"))]
+    cards = sorted({i["device"] if i["platform"] != "cpu" else f"CPU ({i['cpu_count']} cores)"
+                    for i in infos})
+    shas = sorted({i.get("git_sha", "?") for i in infos})
+    cols = list(rows[0])
+    out = [f"card: {', '.join(cards)}; commit: {', '.join(shas)}.", "",
+           "| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
+    for r in rows:
+        out.append("| " + " | ".join(
+            f"{float(r[c]):.2f}" if c.startswith(("eval_success", "wall_s")) and r[c] else r[c]
+            for c in cols) + " |")
+    return "\n".join(out)
+
+
 def main():
     runs = sorted(d for d in glob.glob(os.path.join(ROOT, "results", "*"))
                   if os.path.exists(os.path.join(d, "run_info.json")))
@@ -178,6 +197,12 @@ def main():
         body += [f"### Throughput trade-off ({os.path.basename(d)}, `experiments/tradeoff.py`)", "",
                  open(table).read().strip(), "",
                  f"![tradeoff]({os.path.relpath(os.path.join(d, 'tradeoff.png'), ROOT)})", ""]
+    for summary in sorted(glob.glob(os.path.join(ROOT, "results", "*", "summary.csv"))):
+        d = os.path.dirname(summary)
+        if os.path.exists(os.path.join(d, "tradeoff.md")):
+            continue  # rendered above
+        body += [f"### Sweep {os.path.basename(d)} (`beag sweep`, summary.csv)", "",
+                 sweep_table(summary, d), ""]
     oracle = os.path.join(ROOT, "results", "oracle")
     if os.path.isdir(oracle):
         body.append("### The planner alone (oracle agent, `experiments/oracle_figure2.py`, CPU)")
