@@ -261,13 +261,13 @@ def record_outcomes(
     result does not depend on the order of the environments.
     """
     n = gs.active.shape[0]
-    per_node = jnp.zeros(n, jnp.int32)
-    return record_counts(
-        gs,
-        per_node.at[jnp.where(reached, node, n)].add(1, mode="drop"),
-        per_node.at[jnp.where(failed & ~reached, node, n)].add(1, mode="drop"),
-        tau_n,
-    )
+    return record_counts(gs, count_per_node(node, reached, n),
+                         count_per_node(node, failed & ~reached, n), tau_n)
+
+
+def count_per_node(node: jax.Array, flag: jax.Array, n: int) -> jax.Array:
+    """(N,) int32: how many of the events (node (B,), flag (B,) bool) fall on each node."""
+    return jnp.zeros(n, jnp.int32).at[jnp.where(flag, node, n)].add(1, mode="drop")
 
 
 def record_counts(

@@ -363,11 +363,10 @@ def make_train(cfg: TrainConfig, env) -> Trainer:
                                                     on_node)
         if cfg.failure_rule == "per_round":
             tracker, failed = round_failures(tracker, node, timeout)
-            reached_n = jnp.zeros(n, jnp.int32).at[jnp.where(reached, node, n)].add(
-                1, mode="drop")
-            graph = G.record_counts(ts.graph, reached_n, failed, ts.hparams.tau_n)
         else:
-            graph = G.record_outcomes(ts.graph, node, reached, timeout, ts.hparams.tau_n)
+            failed = G.count_per_node(node, timeout & ~reached, n)
+        graph = G.record_counts(ts.graph, G.count_per_node(node, reached, n), failed,
+                                ts.hparams.tau_n)
         # Remember a real state for each reached node (lowest env index wins, deterministic).
         who = jnp.full(n + 1, e, jnp.int32).at[jnp.where(reached, node, n)].min(jnp.arange(e))
         writer = reached & (who[jnp.maximum(node, 0)] == jnp.arange(e))
