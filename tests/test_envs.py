@@ -148,51 +148,58 @@ def _c_mujoco_rollout(xml, qpos, qvel, actions, frame_skip, iterations=None):
     return np.array(out)
 
 
-@pytest.mark.slow
-def test_mjx_ant_agrees_with_c_mujoco_short_horizon():
+# Compiling the RK4 ant's step costs about two minutes of CI's CPU, so the MJX tests share one
+# compiled rollout: 16 ants, 40 steps per call, actions given.
+ANTS, CHUNK = 16, 40
+
+
+@pytest.fixture(scope="module")
+def ant_rk4():
     from envs.ant_maze import AntMaze
 
     env = AntMaze("u")
-    s = env.reset_with_goal(jax.random.key(3), jnp.array([0.0, 16.0]))
-    rng = np.random.default_rng(0)
-    actions = rng.uniform(-30, 30, (10, 8)).astype(np.float32)
-    step = jax.jit(env.step)
-    mjx_q = []
-    for a in actions:
-        s = step(s, jnp.asarray(a))
-        mjx_q.append(np.asarray(s.pipeline_state.qpos))
-    q0 = np.asarray(env.reset_with_goal(jax.random.key(3), jnp.zeros(2)).pipeline_state.qpos)
-    v0 = np.asarray(env.reset_with_goal(jax.random.key(3), jnp.zeros(2)).pipeline_state.qvel)
-    ref = _c_mujoco_rollout(env.xml, q0, v0, actions, 5)
+
+    def one_step(s, a):
+        s = jax.vmap(env.step)(s, a)
+        return s, (s.pipeline_state.qpos, s.info["achieved_goal"])
+
+    # reset jitted too: run eagerly, MJX's forward pass dispatches op by op (about a minute).
+    return env, jax.jit(jax.vmap(env.reset)), jax.jit(lambda s, a: jax.lax.scan(one_step, s, a))
+
+
+def _roll(roll, state, actions):
+    """Chunks of CHUNK steps through the shared compiled rollout: (qpos, xy) per step."""
+    qpos, xy = [], []
+    for c in range(0, len(actions), CHUNK):
+        state, (q, g) = roll(state, jnp.asarray(actions[c:c + CHUNK]))
+        qpos.append(np.asarray(q))
+        xy.append(np.asarray(g))
+    return np.concatenate(qpos), np.concatenate(xy)
+
+
+def test_mjx_ant_agrees_with_c_mujoco_short_horizon(ant_rk4):
+    env, reset, roll = ant_rk4
+    s = reset(jax.random.split(jax.random.key(3), ANTS))
+    actions = np.random.default_rng(0).uniform(-30, 30, (CHUNK, ANTS, 8)).astype(np.float32)
+    mjx_q, _ = _roll(roll, s, actions)
+    q0, v0 = (np.asarray(s.pipeline_state.qpos[0]), np.asarray(s.pipeline_state.qvel[0]))
+    ref = _c_mujoco_rollout(env.xml, q0, v0, actions[:10, 0], 5)
     # Released fidelity: C MuJoCo's default 100 solver iterations vs our 4.
-    ref100 = _c_mujoco_rollout(env.xml, q0, v0, actions, 5, iterations=100)
-    np.testing.assert_allclose(np.array(mjx_q)[:, :3], ref[:, :3], atol=0.05)
+    ref100 = _c_mujoco_rollout(env.xml, q0, v0, actions[:10, 0], 5, iterations=100)
+    np.testing.assert_allclose(mjx_q[:10, 0, :3], ref[:, :3], atol=0.05)
     np.testing.assert_allclose(ref[:, :3], ref100[:, :3], atol=0.05)
 
 
-@pytest.mark.slow
-def test_ant_torso_never_enters_a_wall(key):
-    from envs.ant_maze import AntMaze
-
-    env = AntMaze("u")
-    b = 16
-    s = jax.vmap(env.reset)(jax.random.split(key, b))
+def test_ant_torso_never_enters_a_wall(ant_rk4, key):
+    env, reset, roll = ant_rk4
+    s = reset(jax.random.split(key, ANTS))
     # Shoot the ant at the walls: a torso velocity of 6 units/s in 16 directions.
-    ang = jnp.linspace(0, 2 * np.pi, b, endpoint=False)
+    ang = jnp.linspace(0, 2 * np.pi, ANTS, endpoint=False)
     qvel = s.pipeline_state.qvel.at[:, 0].set(6 * jnp.cos(ang)).at[:, 1].set(6 * jnp.sin(ang))
     s = s.replace(pipeline_state=s.pipeline_state.replace(qvel=qvel))
-
-    def one_step(s, k):
-        a = jax.random.uniform(k, (b, 8), minval=-30, maxval=30)
-        s = jax.vmap(env.step)(s, a)
-        return s, s.info["achieved_goal"]
-
-    roll = jax.jit(lambda s, k: jax.lax.scan(one_step, s, jax.random.split(k, 40)))
-    xy = []
-    for i in range(5):
-        s, traj = roll(s, jax.random.fold_in(key, i))
-        xy.append(np.asarray(traj))
-    xy = np.concatenate(xy).reshape(-1, 2)
+    actions = np.random.default_rng(1).uniform(-30, 30, (4 * CHUNK, ANTS, 8)).astype(np.float32)
+    _, xy = _roll(roll, s, actions)
+    xy = xy.reshape(-1, 2)
     assert np.all(np.isfinite(xy))
     w = LAYOUTS["u"].walls_array
     inside = ((xy[:, None, 0] > w[:, 0] + 0.05) & (xy[:, None, 0] < w[:, 1] - 0.05)
@@ -201,26 +208,35 @@ def test_ant_torso_never_enters_a_wall(key):
     assert np.abs(xy).max() > 4.0  # they did travel far enough to meet walls
 
 
-@pytest.mark.slow
-def test_euler_option_keeps_the_ants_gait_close_to_rk4():
+def test_euler_option_keeps_the_ants_gait_close_to_rk4(ant_rk4):
     """The faster integrator option: under a fixed open-loop gait the torso travels about as
     far, in about the same direction, as with the faithful RK4 model."""
     from envs.ant_maze import AntMaze
 
-    t = jnp.arange(100) * 0.1
+    t = jnp.arange(3 * CHUNK) * 0.1
     phase = jnp.array([0, 0.5, 1, 1.5, 1, 1.5, 0, 0.5]) * np.pi
-    gait = 30 * jnp.sin(2 * np.pi * 1.0 * t[:, None] + phase[None])
+    gait = np.asarray(30 * jnp.sin(2 * np.pi * 1.0 * t[:, None] + phase[None]))
+    gait = np.repeat(gait[:, None], ANTS, axis=1)
+    env_rk4, reset, roll_rk4 = ant_rk4
+    env_eul = AntMaze("u", integrator="Euler")
     paths = {}
-    for integ in ("RK4", "Euler"):
-        env = AntMaze("u", integrator=integ, reset_noise=0.0)
-        s = env.reset_with_goal(jax.random.key(0), jnp.zeros(2))
-        def one(s, a, env=env):
-            s = env.step(s, a)
-            return s, s.info["achieved_goal"]
-
-        s, xy = jax.jit(lambda s, one=one: jax.lax.scan(one, s, gait))(s)
-        paths[integ] = np.asarray(xy)
+    for integ, env, roll in (("RK4", env_rk4, roll_rk4), ("Euler", env_eul, None)):
+        # The Euler model's reset is the RK4 one's (the integrator acts in step only).
+        s = reset(jax.random.split(jax.random.key(0), ANTS))
+        # No reset noise: every ant starts from qpos0 at rest.
+        ps = s.pipeline_state.replace(qpos=jnp.broadcast_to(jnp.asarray(env.mj_model.qpos0),
+                                                            s.pipeline_state.qpos.shape),
+                                      qvel=jnp.zeros_like(s.pipeline_state.qvel))
+        s = s.replace(pipeline_state=ps)
+        if roll is None:
+            def one(s, a, env=env):
+                s = jax.vmap(env.step)(s, a)
+                return s, (s.pipeline_state.qpos, s.info["achieved_goal"])
+            roll = jax.jit(lambda s, a, one=one: jax.lax.scan(one, s, a))
+        _, xy = _roll(roll, s, gait)
+        paths[integ] = xy[:, 0]
     d_rk4 = np.linalg.norm(paths["RK4"][-1] - paths["RK4"][0])
     d_eul = np.linalg.norm(paths["Euler"][-1] - paths["Euler"][0])
+    assert d_rk4 > 0.5  # the gait does move the ant
     assert abs(d_eul - d_rk4) <= 0.25 * d_rk4 + 0.2
     assert np.all(np.isfinite(paths["Euler"]))

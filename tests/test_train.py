@@ -477,3 +477,30 @@ def test_failure_rules_agree_with_one_env():
     for a, b in zip(jax.tree.leaves(one_round), jax.tree.leaves(one_env), strict=True):
         if not jax.dtypes.issubdtype(a.dtype, jax.dtypes.prng_key):
             np.testing.assert_array_equal(a, b)
+
+
+def test_antmaze_smoke_epoch_on_mjx():
+    """A short AntMaze-U run through the whole loop on the MJX ant (Euler: the same model and
+    contacts, a quarter of RK4's compile time): the paper's 36-node grid, every stored
+    position outside the walls, the env-step count, finite losses, metrics in range."""
+    from beag_jax.run import make_env
+
+    paper = get_preset("paper", "antmaze-u", envs.make("antmaze-u"))
+    cfg = dataclasses.replace(
+        paper, integrator="Euler", num_envs=2, episode_length=30, tau_t=10, batch_size=32,
+        warmup_episodes=2, episodes_per_epoch=2, eval_episodes=2, total_env_steps=2 * 30 * 3,
+        weight_refresh_steps=15, agent=TINY_AGENT,
+        graph=dataclasses.replace(paper.graph, max_nodes=64),
+        buffer=BufferConfig(capacity_episodes=8, her_max_offset=20))
+    env = make_env(cfg)
+    tr = make_train(cfg, env)
+    state = jax.jit(jax.vmap(tr.init))(seed_keys(0, [0]))
+    assert int(state.graph.num_nodes[0]) == 36  # Section 4: 36 initial nodes for U
+    state, m = jax.jit(jax.vmap(tr.epoch))(state)
+    assert int(m["train/env_steps"][0]) == 2 * 30 + 2 * 30  # warm-up + one epoch
+    for name in ("critic/loss_q1", "actor/loss", "eval/final_dist"):
+        assert np.isfinite(float(m[name][0])), name
+    assert 0.0 <= float(m["eval/success"][0]) <= 1.0
+    assert float(m["train/nonfinite"][0]) == 0.0
+    stored = np.asarray(state.buffer.achieved[0, :4]).reshape(-1, 2)  # the 4 finished episodes
+    assert np.all(env.free_space(stored)) and np.abs(stored).max() > 0.0
