@@ -7,6 +7,7 @@ from beag_jax.config import PRESETS, TrainConfig, get_preset, paper_preset, rele
 from beag_jax.graph import GraphConfig, GraphState, shortest_paths
 from beag_jax.planner import PlannerConfig
 from beag_jax.train import TRACED_FIELDS, HParams, Trainer, TrainState, default_hparams, make_train
+from envs import xla_cpu as _xla_cpu  # noqa: F401  (XLA CPU setting for MJX, before any backend)
 
 __all__ = [
     "TRACED_FIELDS", "HParams", "default_hparams",

@@ -24,7 +24,10 @@ from __future__ import annotations
 import functools
 from collections.abc import Callable
 
+from envs import xla_cpu
 from envs.base import GOAL_SETTINGS, GoalEnv
+
+xla_cpu.configure()  # before any backend exists: see envs/xla_cpu.py
 
 _REGISTRY: dict[str, Callable[..., GoalEnv]] = {}
 

@@ -1,12 +1,18 @@
 """Environment contracts, layouts as data, the point maze, and MJX fidelity (ant, reacher)."""
 
+import os
+import subprocess
+import sys
+
 import jax
 import jax.numpy as jnp
+import jaxlib
 import mujoco
 import numpy as np
 import pytest
 
 import envs
+from envs import xla_cpu
 from envs.layouts import LAYOUTS
 
 ALL = envs.list_envs()
@@ -240,3 +246,27 @@ def test_euler_option_keeps_the_ants_gait_close_to_rk4(ant_rk4):
     assert d_rk4 > 0.5  # the gait does move the ant
     assert abs(d_eul - d_rk4) <= 0.25 * d_rk4 + 0.2
     assert np.all(np.isfinite(paths["Euler"]))
+
+
+def _python(code: str, xla_flags: str | None) -> subprocess.CompletedProcess:
+    env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
+    if xla_flags is not None:
+        env["XLA_FLAGS"] = xla_flags
+    return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          env=env, timeout=120, check=True)
+
+
+@pytest.mark.skipif(not jaxlib.__version__.startswith(xla_cpu.CHECKED_JAXLIB),
+                    reason="the XLA CPU flag is only set on checked jaxlib versions")
+def test_importing_envs_turns_xla_cpu_fusion_emitters_off_unless_told_otherwise():
+    show = "import os, {mod}; print('XLA_FLAGS=' + os.environ.get('XLA_FLAGS', ''))"
+
+    def flags(mod, xla_flags=None):  # mujoco prints its own lines on stdout first
+        return _python(show.format(mod=mod), xla_flags).stdout.split("XLA_FLAGS=")[-1].split()
+
+    for mod in ("envs", "beag_jax"):
+        assert flags(mod) == [f"{xla_cpu.FLAG}=false"]
+    kept = flags("envs", f"{xla_cpu.FLAG}=true --xla_cpu_enable_fast_math")
+    assert kept == [f"{xla_cpu.FLAG}=true", "--xla_cpu_enable_fast_math"]
+    late = _python("import jax; jax.numpy.zeros(1).block_until_ready(); import envs", None)
+    assert f"{xla_cpu.FLAG}=false could not be set" in late.stderr
