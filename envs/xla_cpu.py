@@ -3,9 +3,9 @@
 XLA CPU's fusion emitters (on by default in jaxlib 0.10) recompute shared subexpressions down a
 kinematic chain once MJX's step is vmapped, so the cost grows about 3x per body of chain depth:
 MJX `kinematics` of an 8-hinge chain under vmap(8) takes 30 ms with them and 0.27 ms without. The
-10-body Reacher3D-wall arm stepped at 9 env steps/s at batch 64 on this project's CPU; with the
-emitters off it steps at about 570, the ant (depth 4) is unchanged and compiles faster, and the
-learner and planner run at the same speed (`benchmarks/rows_cpu.jsonl`).
+10-body Reacher3D-wall arm stepped at 15.6 env steps/s at batch 1 and 9 at batch 64 on this
+project's CPU; with the emitters off, 209.5 and 593.7 (`benchmarks/rows_cpu.jsonl`); the ant
+(depth 4) is unchanged and compiles faster, and the learner and planner run at the same speed.
 
 The flag is only added for jaxlib versions where it was checked to exist (an unknown flag in
 XLA_FLAGS aborts the process), only if the user has not set it, and only before any backend is
