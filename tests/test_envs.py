@@ -154,8 +154,8 @@ def _c_mujoco_rollout(xml, qpos, qvel, actions, frame_skip, iterations=None):
     return np.array(out)
 
 
-# Compiling the RK4 ant's step costs about two minutes of CI's CPU, so the MJX tests share one
-# compiled rollout: 16 ants, 40 steps per call, actions given.
+# Each compile of the RK4 ant's rollout costs CI about half a minute, so the MJX tests share one:
+# 16 ants, 40 steps per call, actions given (the gait test drives 16 copies of one ant).
 ANTS, CHUNK = 16, 40
 
 
