@@ -215,8 +215,12 @@ def test_ant_torso_never_enters_a_wall(ant_rk4, key):
 
 
 def test_euler_option_keeps_the_ants_gait_close_to_rk4(ant_rk4):
-    """The faster integrator option: under a fixed open-loop gait the torso travels about as
-    far, in about the same direction, as with the faithful RK4 model."""
+    """The faster integrator option: under a fixed open-loop gait the torso covers about as
+    much ground (path length, 16 ants from the same 16 reset-noise starts) as with the faithful
+    RK4 model. Where it ends up is not compared: the net displacement of one gait is chaotic
+    (contacts; a change of XLA flags alone moved one ant's by a metre), and over these 16 ants
+    Euler's mean net displacement is 2.36 against RK4's 1.47, in another direction, as is RK4's
+    own at half the timestep (1.83); the path lengths are 9.46, 10.56 and 9.85."""
     from envs.ant_maze import AntMaze
 
     t = jnp.arange(3 * CHUNK) * 0.1
@@ -225,27 +229,21 @@ def test_euler_option_keeps_the_ants_gait_close_to_rk4(ant_rk4):
     gait = np.repeat(gait[:, None], ANTS, axis=1)
     env_rk4, reset, roll_rk4 = ant_rk4
     env_eul = AntMaze("u", integrator="Euler")
-    paths = {}
-    for integ, env, roll in (("RK4", env_rk4, roll_rk4), ("Euler", env_eul, None)):
-        # The Euler model's reset is the RK4 one's (the integrator acts in step only).
-        s = reset(jax.random.split(jax.random.key(0), ANTS))
-        # No reset noise: every ant starts from qpos0 at rest.
-        ps = s.pipeline_state.replace(qpos=jnp.broadcast_to(jnp.asarray(env.mj_model.qpos0),
-                                                            s.pipeline_state.qpos.shape),
-                                      qvel=jnp.zeros_like(s.pipeline_state.qvel))
-        s = s.replace(pipeline_state=ps)
-        if roll is None:
-            def one(s, a, env=env):
-                s = jax.vmap(env.step)(s, a)
-                return s, (s.pipeline_state.qpos, s.info["achieved_goal"])
-            roll = jax.jit(lambda s, a, one=one: jax.lax.scan(one, s, a))
-        _, xy = _roll(roll, s, gait)
-        paths[integ] = xy[:, 0]
-    d_rk4 = np.linalg.norm(paths["RK4"][-1] - paths["RK4"][0])
-    d_eul = np.linalg.norm(paths["Euler"][-1] - paths["Euler"][0])
-    assert d_rk4 > 0.5  # the gait does move the ant
-    assert abs(d_eul - d_rk4) <= 0.25 * d_rk4 + 0.2
-    assert np.all(np.isfinite(paths["Euler"]))
+
+    def one(s, a):
+        s = jax.vmap(env_eul.step)(s, a)
+        return s, (s.pipeline_state.qpos, s.info["achieved_goal"])
+
+    roll_eul = jax.jit(lambda s, a: jax.lax.scan(one, s, a))
+    # The Euler model's reset is the RK4 one's (the integrator acts in step only).
+    start = reset(jax.random.split(jax.random.key(0), ANTS))
+    covered = {}
+    for integ, roll in (("RK4", roll_rk4), ("Euler", roll_eul)):
+        _, xy = _roll(roll, start, gait)
+        assert np.all(np.isfinite(xy)), integ
+        covered[integ] = np.linalg.norm(np.diff(xy, axis=0), axis=-1).sum(0).mean()
+    assert covered["RK4"] > 2.0, covered  # the gait does move the ant
+    assert abs(covered["Euler"] - covered["RK4"]) <= 0.25 * covered["RK4"], covered
 
 
 def _python(code: str, xla_flags: str | None) -> subprocess.CompletedProcess:
