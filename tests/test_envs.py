@@ -227,7 +227,7 @@ def test_euler_option_keeps_the_ants_gait_close_to_rk4(ant_rk4):
     phase = jnp.array([0, 0.5, 1, 1.5, 1, 1.5, 0, 0.5]) * np.pi
     gait = np.asarray(30 * jnp.sin(2 * np.pi * 1.0 * t[:, None] + phase[None]))
     gait = np.repeat(gait[:, None], ANTS, axis=1)
-    env_rk4, reset, roll_rk4 = ant_rk4
+    _, reset, roll_rk4 = ant_rk4
     env_eul = AntMaze("u", integrator="Euler")
 
     def one(s, a):

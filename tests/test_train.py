@@ -481,8 +481,9 @@ def test_failure_rules_agree_with_one_env():
 
 def test_antmaze_smoke_epoch_on_mjx():
     """A short AntMaze-U run through the whole loop on the MJX ant (Euler: the same model and
-    contacts, a quarter of RK4's compile time): the paper's 36-node grid, every stored
-    position outside the walls, the env-step count, finite losses, metrics in range."""
+    contacts; a 16-ant rollout compiles in 9.9 s against RK4's 25.1 s on this project's CPU):
+    the paper's 36-node grid, every stored position outside the walls, the env-step count,
+    finite losses, metrics in range."""
     from beag_jax.run import make_env
 
     paper = get_preset("paper", "antmaze-u", envs.make("antmaze-u"))
