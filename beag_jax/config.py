@@ -248,14 +248,18 @@ def released_preset(env_name: str, env) -> TrainConfig:
         graph = GraphConfig(max_nodes=2048, delta0=0.4, grid_origin=(-1.0, -1.0, -1.0),
                             connectivity="axis", max_degree=64)
         weights, radius = "constant", 2.0
+        dense_slots = None
     elif env_name.startswith("antmaze-u") or env_name == "point-maze-u":
         graph = GraphConfig(max_nodes=2048, layout="random", num_random_nodes=800,
                             random_edge_radius=2.02, max_degree=64)
         weights, radius = "constant", 2.0
+        # 800 nodes within radius 2.02 have 16 neighbours (median), 24 or fewer for 99%.
+        dense_slots = 24
     else:
         graph = GraphConfig(max_nodes=4096, delta0=2.0, grid_origin=tuple(lo - 1.0),
                             connectivity="axis", max_degree=32)
         weights, radius = "euclidean", 2.0
+        dense_slots = None
     goal_setting = "fixed" if env_name.startswith(("reacher", "antmaze-complex")) else "random"
     return dataclasses.replace(
         base,
@@ -266,7 +270,7 @@ def released_preset(env_name: str, env) -> TrainConfig:
         refine_trigger="released",
         graph=graph,
         planner=PlannerConfig(attach_rule="radius", attach_radius=radius, attach_weight=1.0,
-                              flat_penalty=1000.0),
+                              flat_penalty=1000.0, dense_slots=dense_slots),
     )
 
 

@@ -230,20 +230,42 @@ def init_random_graph(
     )
 
 
-def update_weights(gs: GraphState, distance_fn: DistanceFn) -> GraphState:
-    """Eq. 4: w(u, v) = d~(u, v) for every edge, one batched call of `distance_fn`.
+def update_weights(
+    gs: GraphState, distance_fn: DistanceFn, chunk_edges: int = 1024
+) -> GraphState:
+    """Eq. 4: w(u, v) = d~(u, v) for every edge.
+
+    Only existing edges are priced: they are gathered into chunks of `chunk_edges` (static)
+    and `distance_fn` runs once per chunk, as many times as the edges need. A grid that has
+    filled a few of its N x D slots (AntMaze-U starts with 36 nodes in 1024 slots) thus costs
+    a few critic calls, not N x D evaluations. Under `vmap` the loop runs as long as the
+    largest graph of the batch needs.
 
     Algorithm 5 recomputes all weights at each FindPath; the trainer calls this on a fixed
     schedule instead (see `TrainConfig.weight_refresh_steps`), since under `vmap` an on-demand
     call would run every step.
     """
     n, d = gs.neighbors.shape
-    valid = gs.neighbors >= 0
-    u = jnp.broadcast_to(gs.pos[:, None, :], (n, d, gs.pos.shape[-1]))
-    v = gs.pos[jnp.maximum(gs.neighbors, 0)]
-    w = distance_fn(u.reshape(n * d, -1), v.reshape(n * d, -1)).reshape(n, d)
-    w = jnp.maximum(w.astype(jnp.float32), 0.0)
-    return gs.replace(base_weight=jnp.where(valid, w, jnp.inf))
+    flat_nb = gs.neighbors.reshape(-1)
+    valid = flat_nb >= 0
+    num_edges = jnp.sum(valid)
+    # Edge ids (row-major), padded with n * d (out of range: dropped by the scatter below).
+    edges = jnp.nonzero(valid, size=n * d + chunk_edges, fill_value=n * d)[0]
+
+    def body(carry):
+        w, start = carry
+        idx = jax.lax.dynamic_slice_in_dim(edges, start, chunk_edges)
+        safe = jnp.minimum(idx, n * d - 1)
+        u, v = gs.pos[safe // d], gs.pos[jnp.maximum(flat_nb[safe], 0)]
+        dist = jnp.maximum(distance_fn(u, v).astype(jnp.float32), 0.0)
+        return w.at[idx].set(dist, mode="drop"), start + chunk_edges
+
+    w, _ = jax.lax.while_loop(
+        lambda c: c[1] < num_edges,
+        body,
+        (jnp.full(n * d, jnp.inf, jnp.float32), jnp.array(0, jnp.int32)),
+    )
+    return gs.replace(base_weight=w.reshape(n, d))
 
 
 def record_outcomes(
@@ -449,21 +471,38 @@ def bellman_ford(
 
 
 def costs_to_go(
-    neighbors: jax.Array, weights: jax.Array, exit_cost: jax.Array, sweeps_per_check: int = 1
+    neighbors: jax.Array,
+    weights: jax.Array,
+    exit_cost: jax.Array,
+    sweeps_per_check: int = 1,
+    dense_slots: int | None = None,
+    wide_rows: int = 0,
+    entry_cost: jax.Array | None = None,
 ) -> tuple[jax.Array, jax.Array]:
     """Multi-target Bellman-Ford backwards (pull form): the planner's shortest-path kernel.
 
-    Solves C(v) = min(exit_cost(v), min_j weights[v, j] + C(neighbors[v, j])), the cheapest
+    Solves C(v) = min(exit_cost(v), min_j weights[v, j] + P(u) + C(u)) with u = neighbors[v, j]
+    and P = entry_cost, the cheapest
     cost from v to leave the graph (for FindPath: to reach g). Each sweep only gathers along
     v's own out-edges, so no in-edge index and no scatter are needed; on CPU that is several
     times faster than the push form, and walking `succ` from the start yields the path in order.
 
     Args:
-      neighbors: (N, D) int32, -1 = no edge.
+      neighbors: (N, D) int32, -1 = no edge, valid entries packed at the front of each row.
       weights: (N, D) float32, non-negative; inf = no edge.
       exit_cost: (N,) float32, cost of leaving from each node (inf = not a target).
       sweeps_per_check: Jacobi sweeps between convergence tests (static). More sweeps cost a
         few wasted sweeps but fewer loop round trips, which pays on GPU.
+      dense_slots, wide_rows: a faster layout for graphs whose rows mostly use few slots (the
+        grid: 8 neighbours in 2-D, a refined node up to D). Sweeps then read the first
+        `dense_slots` slots of every row plus every slot of up to `wide_rows` rows that use
+        more (static sizes). The answer does not depend on them: it is bitwise the one of the
+        plain sweeps when the wide rows fit, and if more rows are wide, plain sweeps run on from
+        the reduced layout's fixpoint until nothing improves (Bellman-Ford converges from any
+        upper bound). None = plain sweeps over all D slots.
+      entry_cost: (N,) float32 or None (= 0), a price for entering each node. FindPath's
+        penalties for V_u and H' (Eq. 5) are node prices: passing them here instead of adding
+        them to every edge saves an (N, D) gather per call.
 
     Returns:
       cost (N,) float32 (inf where no target is reachable) and succ (N,) int32, the next node
@@ -471,39 +510,72 @@ def costs_to_go(
       only on strict improvement, so it never forms a cycle, zero-weight cycles included.
     """
     n, d = neighbors.shape
+    valid = neighbors >= 0
     # Slot-major (D, N): the min over slots is a reduction over the leading axis, and the
     # chosen slot (the first attaining the min: deterministic ties) an elementwise select chain
     # that XLA fuses into one vector loop; about 2x faster on CPU than argmin over (N, D).
     nbs = jnp.maximum(neighbors, 0).T
-    weights = jnp.where(neighbors >= 0, weights, jnp.inf).T
+    weights = jnp.where(valid, weights, jnp.inf).T
 
-    def sweep(cost, succ):
-        cand = weights + cost[nbs]  # (D, N)
-        best = jnp.min(cand, axis=0)
-        step = nbs[d - 1]
-        for j in range(d - 2, -1, -1):
-            step = jnp.where(cand[j] == best, nbs[j], step)
+    def relax(cost, succ, best, step):
         improved = best < cost
         return jnp.where(improved, best, cost), jnp.where(improved, step, succ)
 
-    def body(carry):
-        cost, succ, _, it = carry
-        new_cost, new_succ = cost, succ
-        for _ in range(sweeps_per_check):
-            new_cost, new_succ = sweep(new_cost, new_succ)
-        return new_cost, new_succ, jnp.any(new_cost < cost), it + sweeps_per_check
+    def priced(cost):
+        return cost if entry_cost is None else cost + entry_cost
 
-    def cond(carry):
-        return carry[2] & (carry[3] < n)
+    def plain_sweep(cost, succ):
+        best, step = _cheapest_slot(weights + priced(cost)[nbs], nbs)
+        return relax(cost, succ, best, step)
 
-    init = (
-        exit_cost.astype(jnp.float32),
-        jnp.full(n, -1, jnp.int32),
-        jnp.array(True),
-        jnp.array(0, jnp.int32),
-    )
-    cost, succ, _, _ = jax.lax.while_loop(cond, body, init)
-    return cost, succ
+    def run(sweep, cost, succ, go):
+        def body(carry):
+            cost, succ, _, it = carry
+            new_cost, new_succ = cost, succ
+            for _ in range(sweeps_per_check):
+                new_cost, new_succ = sweep(new_cost, new_succ)
+            return new_cost, new_succ, jnp.any(new_cost < cost), it + sweeps_per_check
+
+        cost, succ, _, _ = jax.lax.while_loop(
+            lambda c: c[2] & (c[3] < n), body, (cost, succ, go, jnp.array(0, jnp.int32))
+        )
+        return cost, succ
+
+    cost = exit_cost.astype(jnp.float32)
+    succ = jnp.full(n, -1, jnp.int32)
+    if dense_slots is None or dense_slots >= d:
+        return run(plain_sweep, cost, succ, jnp.array(True))
+
+    is_wide = jnp.sum(valid, axis=1) > dense_slots
+    rows = jnp.nonzero(is_wide, size=wide_rows, fill_value=n)[0]  # n = padding, dropped
+    rows_safe = jnp.minimum(rows, n - 1)
+    nbs_d, w_d = nbs[:dense_slots], weights[:dense_slots]
+    nbs_w = nbs[dense_slots:, rows_safe]
+    w_w = jnp.where(rows < n, weights[dense_slots:, rows_safe], jnp.inf)
+
+    def reduced_sweep(cost, succ):
+        entered = priced(cost)
+        best, step = _cheapest_slot(w_d + entered[nbs_d], nbs_d)
+        best_w, step_w = _cheapest_slot(w_w + entered[nbs_w], nbs_w)
+        # The wide part's slots come after the dense ones: it wins ties only if strictly better.
+        better = best_w < best[rows_safe]
+        best = best.at[rows].set(jnp.where(better, best_w, best[rows_safe]), mode="drop")
+        step = step.at[rows].set(jnp.where(better, step_w, step[rows_safe]), mode="drop")
+        return relax(cost, succ, best, step)
+
+    cost, succ = run(reduced_sweep, cost, succ, jnp.array(True))
+    # Rows beyond `wide_rows` saw only their dense slots: finish with plain sweeps. Under vmap
+    # this loop runs only while some graph of the batch needs it.
+    return run(plain_sweep, cost, succ, jnp.sum(is_wide) > wide_rows)
+
+
+def _cheapest_slot(cand: jax.Array, nbs: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """Min over the slot axis of cand (S, R), and the node in the first slot attaining it."""
+    best = jnp.min(cand, axis=0)
+    step = nbs[-1]
+    for j in range(cand.shape[0] - 2, -1, -1):
+        step = jnp.where(cand[j] == best, nbs[j], step)
+    return best, step
 
 
 def shortest_paths(

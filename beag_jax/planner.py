@@ -60,6 +60,13 @@ class PlannerConfig:
     """Bellman-Ford sweeps between convergence tests; None = 1 on CPU, 4 on accelerators,
     where each test is a device-to-host round trip (see benchmarks/bench_planner.py)."""
 
+    dense_slots: int | None = None
+    """Bellman-Ford reads this many edge slots of every node, plus all slots of up to
+    `wide_rows` nodes that use more (refined nodes); a speed layout only, never a change in the
+    answer (see `graph.costs_to_go`). None = 3^K - 1, a full L_inf grid row."""
+    wide_rows: int | None = None
+    """See `dense_slots`. None = max_nodes // 8. If more nodes are wide, plain sweeps finish."""
+
     def resolved_sweeps(self) -> int:
         if self.sweeps_per_check is not None:
             return self.sweeps_per_check
@@ -75,6 +82,10 @@ class PlannerConfig:
                 "planner penalties must satisfy 0 < removed_penalty < cut_penalty; got "
                 f"{self.removed_penalty}, {self.cut_penalty}"
             )
+        if self.dense_slots is not None and self.dense_slots < 1:
+            raise ValueError(f"planner.dense_slots={self.dense_slots}; must be >= 1 or None")
+        if self.wide_rows is not None and self.wide_rows < 0:
+            raise ValueError(f"planner.wide_rows={self.wide_rows}; must be >= 0 or None")
         if self.sweeps_per_check is not None and self.sweeps_per_check < 1:
             raise ValueError(
                 f"planner.sweeps_per_check={self.sweeps_per_check}; must be >= 1 or None (auto)"
@@ -89,16 +100,10 @@ class Path(NamedTuple):
     status: jax.Array  # () int32, STATUS_* above
 
 
-def effective_weights(
-    cfg: PlannerConfig, gs: GraphState, removed: jax.Array
-) -> jax.Array:
-    """Eq. 5 with Algorithm 3's removal: price edges into cut / removed nodes. (N, D)."""
-    nb = jnp.maximum(gs.neighbors, 0)
-    return gs.base_weight + node_penalty(cfg, gs, removed)[nb]
-
-
 def node_penalty(cfg: PlannerConfig, gs: GraphState, removed: jax.Array) -> jax.Array:
-    """(N,) float32 penalty for entering each node; inf for empty slots."""
+    """Eq. 5 with Algorithm 3's removal: (N,) float32 price for entering each node, the
+    tiered penalty for V_u and H' (module docstring); inf for empty slots. An edge u -> v costs
+    w(u, v) + node_penalty(v)."""
     if cfg.flat_penalty is not None:
         pen = jnp.where(gs.cut | removed, cfg.flat_penalty, 0.0)
     else:
@@ -159,9 +164,14 @@ def make_find_path(
     def find_path(gs: GraphState, start: jax.Array, goal: jax.Array, removed: jax.Array) -> Path:
         p = cfg.max_path_len
         penalty = node_penalty(cfg, gs, removed)
-        weights = effective_weights(cfg, gs, removed)
         d_s, d_g, d_direct = _attach(cfg, gs, start, goal, distance_fn)
-        to_goal, succ = costs_to_go(gs.neighbors, weights, d_g, sweeps)
+        n, k = gs.pos.shape
+        to_goal, succ = costs_to_go(
+            gs.neighbors, gs.base_weight, d_g, sweeps,
+            dense_slots=cfg.dense_slots or 3**k - 1,
+            wide_rows=n // 8 if cfg.wide_rows is None else cfg.wide_rows,
+            entry_cost=penalty,
+        )
         through = d_s + penalty + to_goal  # phi(s) -> v (entering v) -> ... -> g
         first = jnp.argmin(through).astype(jnp.int32)
         best = through[first]

@@ -104,7 +104,7 @@ def _scipy_reference(neighbors, weights, source):
 
 
 _sp_jit = jax.jit(G.shortest_paths)
-_ctg_jit = jax.jit(G.costs_to_go, static_argnums=3)
+_ctg_jit = jax.jit(G.costs_to_go, static_argnums=(3, 4, 5))
 
 RANDOM_GRAPHS = dict(
     seed=st.integers(0, 10_000),
@@ -165,6 +165,10 @@ def test_costs_to_go_agree_with_scipy_on_the_reversed_graph(seed, n, d, p_edge, 
     cost1, succ1 = _ctg_jit(jnp.asarray(nb), jnp.asarray(wt), jnp.asarray(ex), 1)
     np.testing.assert_array_equal(cost, cost1)
     np.testing.assert_array_equal(succ, succ1)
+    _check_costs_to_go(n, d, neighbors, weights, nb, wt, exit_cost, cost, succ)
+
+
+def _check_costs_to_go(n, d, neighbors, weights, nb, wt, exit_cost, cost, succ):
     cost, succ = np.asarray(cost)[:n], np.asarray(succ)[:n]
     # Reference: reverse every edge, add a super-source n -> v priced exit_cost(v).
     rev_nb = -np.ones((n + 1, n + 1), np.int32)
@@ -193,6 +197,33 @@ def test_costs_to_go_agree_with_scipy_on_the_reversed_graph(seed, n, d, p_edge, 
             assert np.isclose(step + cost[succ[x]], cost[x], rtol=1e-5, atol=1e-4)
             x = succ[x]
         assert np.isclose(exit_cost[x], cost[x], rtol=1e-5, atol=1e-4)
+
+
+_ctg_reduced_jit = jax.jit(G.costs_to_go, static_argnums=(3, 4, 5))
+
+
+@settings(max_examples=60, deadline=None)
+@given(**RANDOM_GRAPHS, dense=st.integers(1, 5), wide=st.sampled_from([0, 2, 40]))
+def test_costs_to_go_reduced_layout_gives_the_same_answer(seed, n, d, p_edge, zero_frac,
+                                                          dense, wide):
+    """The dense-slots + wide-rows layout: bitwise the plain sweeps' answer when the wide rows
+    fit, and still the exact costs (scipy) with valid successors when they do not. Node entry
+    prices (zero, positive, inf) act as if added to every edge into the node."""
+    rng, d, neighbors, weights, nb, wt = _padded_random_graph(seed, n, d, p_edge, zero_frac)
+    exit_cost = np.where(rng.random(n) < 0.3, rng.uniform(0, 5, n), np.inf).astype(np.float32)
+    ex = np.full(PAD_N, np.inf, np.float32)
+    ex[:n] = exit_cost
+    u = rng.random(PAD_N)
+    entry = np.where(u < 0.5, 0.0, np.where(u < 0.9, rng.uniform(0, 3, PAD_N), np.inf))
+    entry = entry.astype(np.float32)
+    args = jnp.asarray(nb), jnp.asarray(wt), jnp.asarray(ex)
+    cost, succ = _ctg_reduced_jit(*args, 1, dense, wide, jnp.asarray(entry))
+    plain_cost, plain_succ = _ctg_jit(*args, 1, None, 0, jnp.asarray(entry))
+    if np.sum(np.sum(nb >= 0, axis=1) > dense) <= wide:
+        np.testing.assert_array_equal(cost, plain_cost)
+        np.testing.assert_array_equal(succ, plain_succ)
+    priced = np.where(nb >= 0, wt + entry[np.maximum(nb, 0)], np.inf).astype(np.float32)
+    _check_costs_to_go(n, d, neighbors, priced[:n, :d], nb, priced, exit_cost, cost, succ)
 
 
 def test_shortest_paths_vmap_and_no_retrace():
@@ -336,4 +367,30 @@ def test_update_weights_uses_distance_fn_per_directed_edge():
     i, j = 14, 0
     t = nb[i, j]
     assert np.isclose(w[i, j], pos[t, 0] - pos[i, 0] + 10.0)
+    assert np.all(np.isinf(w[nb < 0]))
+
+
+@pytest.mark.parametrize("chunk", [9, 1024])
+def test_update_weights_prices_every_edge_in_chunks(chunk):
+    """Edges are priced chunk by chunk (several chunks, a last partial one, and one chunk
+    larger than all edges): every edge as the distance says, empty slots inf, and what the
+    padding of the last chunk evaluates (NaN here) never lands."""
+    lo, hi = np.array([-4.0, -4]), np.array([20.0, 20])
+    cfg = G.GraphConfig(max_nodes=64)
+    gs = G.init_graph(cfg, lo, hi)
+    gs = G.make_refine(cfg, lo, hi)(gs.replace(cut=gs.cut.at[14].set(True)), jax.random.key(0))
+    assert int(gs.num_nodes) < cfg.max_nodes
+    gs = gs.replace(pos=gs.pos.at[-1].set(999.0))  # an empty slot, where the padding reads
+    nb, pos = np.asarray(gs.neighbors), np.asarray(gs.pos)
+    assert (nb >= 0).sum() % 9 != 0  # the last chunk is partial
+
+    def dist(u, v):
+        d = 3.0 * v[:, 0] - u[:, 0] + 0.5 * u[:, 1] + 100.0
+        return jnp.where(u[:, 0] > 500.0, jnp.nan, d)
+
+    w = np.asarray(jax.jit(lambda g: G.update_weights(g, dist, chunk))(gs).base_weight)
+    r, c = np.nonzero(nb >= 0)
+    t = nb[r, c]
+    want = 3.0 * pos[t, 0] - pos[r, 0] + 0.5 * pos[r, 1] + 100.0
+    np.testing.assert_allclose(w[r, c], want, rtol=1e-6)
     assert np.all(np.isinf(w[nb < 0]))
