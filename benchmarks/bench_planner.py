@@ -41,6 +41,9 @@ def main():
     ap.add_argument("--max-degree", type=int, default=32,
                     help="edge slots per node (32 = the trainer's 2-D default; the 8-neighbour "
                          "grid uses 8, refinements more)")
+    ap.add_argument("--dense-slots", type=int, default=0,
+                    help="PlannerConfig.dense_slots (0 = the planner's default, 3^K - 1; "
+                         ">= max-degree = plain sweeps over every slot)")
     ap.add_argument("--out", default=None)
     a = ap.parse_args()
     mlp = MLP((256, 256, 256), 1)
@@ -56,13 +59,19 @@ def main():
         start, goal = jnp.asarray(lo + 0.3), jnp.asarray(hi - 1.3)
         refine = G.make_refine(cfg, lo, hi)
         gs = gs.replace(cut=gs.cut.at[n0 // 2].set(True))
-        fp_auto = P.make_find_path(P.PlannerConfig(direct_radius=1.0), G.euclidean_distance)
+        dense = a.dense_slots or None
+        resolved = dense or 3**2 - 1  # the planner's default for a 2-D graph
+        layout = (dict(dense_slots="all") if resolved >= a.max_degree
+                  else dict(dense_slots=resolved, wide_rows=cap // 8))
+        fp_auto = P.make_find_path(P.PlannerConfig(direct_radius=1.0, dense_slots=dense),
+                                   G.euclidean_distance)
 
         def find_only_1(g, fp=fp_auto):
             return fp(g, start, goal, jnp.zeros(cap, bool)).cost
 
         for sweeps, s in itertools.product(a.sweeps, a.seeds):
-            pcfg = P.PlannerConfig(direct_radius=1.0, sweeps_per_check=sweeps or None)
+            pcfg = P.PlannerConfig(direct_radius=1.0, sweeps_per_check=sweeps or None,
+                                   dense_slots=dense)
             fp_euc = P.make_find_path(pcfg, G.euclidean_distance)
             fp_mlp = P.make_find_path(pcfg, mlp_distance)
 
@@ -81,10 +90,10 @@ def main():
             c2, r2, _ = timed(f2, graphs, keys, repeats=5)
             sw = pcfg.resolved_sweeps()
             rows.append(row("find_path", capacity=cap, nodes=n0, seeds=s, sweeps_per_check=sw,
-                            max_degree=a.max_degree,
+                            max_degree=a.max_degree, **layout,
                             jit_s=round(c1 - r1, 3), run_ms=round(r1 * 1e3, 3)))
             rows.append(row("find_path_with_weights_and_refine", capacity=cap, nodes=n0,
-                            max_degree=a.max_degree,
+                            max_degree=a.max_degree, **layout,
                             seeds=s, sweeps_per_check=sw,
                             edges=int(np.sum(np.asarray(gs.neighbors) >= 0)),
                             jit_s=round(c2 - r2, 3), run_ms=round(r2 * 1e3, 3)))
@@ -135,7 +144,7 @@ def main():
                 t_sp.append(t3 - t2)
             jax_ms, nx_ms, sp_ms, rel_ms = (
                 float(np.median(t)) * 1e3 for t in (t_jax, t_nx, t_sp, t_rel))
-            same = dict(capacity=cap, nodes=n0, seeds=1, max_degree=a.max_degree,
+            same = dict(capacity=cap, nodes=n0, seeds=1, max_degree=a.max_degree, **layout,
                         find_path_ms_same_window=round(jax_ms, 3))
             rows.append(row("find_path_networkx", **same, run_ms=round(nx_ms, 3),
                             networkx_over_find_path=round(nx_ms / jax_ms, 2)))

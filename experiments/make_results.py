@@ -101,7 +101,7 @@ def benchmark_tables() -> list[str]:
 
     # Rows written before a column existed ran what that column's default names.
     defaults = {"schedule": "traced", "dtype": "float32", "kernels_per_update": "-",
-                "share_eval": "-", "max_degree": 24}
+                "share_eval": "-", "max_degree": 24, "dense_slots": "all"}
 
     def table(title, name, keys, values):
         """One row per configuration `keys`: a re-measured one replaces its older row (the
@@ -134,21 +134,23 @@ def benchmark_tables() -> list[str]:
     table("Released-style PyTorch update on the same CPU:", "agent_update_torch_released",
           ["threads"], ["updates_per_s", "jax_over_torch"])
     table("FindPath alone (ms per batched call):", "find_path",
-          ["capacity", "nodes", "seeds", "sweeps_per_check", "max_degree"], ["run_ms"])
+          ["capacity", "nodes", "seeds", "sweeps_per_check", "max_degree", "dense_slots"],
+          ["run_ms"])
     table("FindPath + critic-sized weight refresh + refinement (ms):",
           "find_path_with_weights_and_refine",
-          ["capacity", "nodes", "seeds", "sweeps_per_check", "max_degree"], ["run_ms"])
+          ["capacity", "nodes", "seeds", "sweeps_per_check", "max_degree", "dense_slots"],
+          ["run_ms"])
     table("networkx shortest_path on the same graph, timed interleaved with FindPath (ms):",
           "find_path_networkx",
-          ["capacity", "nodes", "max_degree"],
+          ["capacity", "nodes", "max_degree", "dense_slots"],
           ["run_ms", "find_path_ms_same_window", "networkx_over_find_path"])
     table("One released-code FindPath query (copy H, attach start and goal, networkx), timed "
           "interleaved with FindPath (ms):", "find_path_networkx_released_query",
-          ["capacity", "nodes", "max_degree"],
+          ["capacity", "nodes", "max_degree", "dense_slots"],
           ["run_ms", "find_path_ms_same_window", "released_query_over_find_path"])
     table("scipy dijkstra on the same graph, timed interleaved with FindPath (ms):",
           "find_path_scipy_dijkstra",
-          ["capacity", "nodes", "max_degree"],
+          ["capacity", "nodes", "max_degree", "dense_slots"],
           ["run_ms", "find_path_ms_same_window", "scipy_over_find_path"])
     table("Training epoch end to end:", "train_epoch",
           ["env", "seeds", "num_envs", "updates_per_env_step"],
