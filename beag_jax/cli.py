@@ -29,7 +29,8 @@ class TrainArgs:
     out: str = "runs/default"
     """Run directory (config.json, metrics, plots, checkpoints)."""
     resume: str | None = None
-    """Continue the run in this directory from its last checkpoint."""
+    """Continue the run in this directory from its last checkpoint; only --max-epochs,
+    --time-budget-s and --checkpoint-every may be given with it."""
     base_seed: int = 0
     max_epochs: int | None = None
     """Stop after this many epochs in this invocation (resume later)."""
@@ -107,6 +108,28 @@ def _run_kw(args) -> dict:
                 save_checkpoints=not args.no_checkpoints)
 
 
+RESUME_FLAGS = ("--max-epochs", "--time-budget-s", "--checkpoint-every")
+
+
+def _resume_kw(argv) -> dict:
+    """What may change when a run resumes: when this invocation stops and how often it
+    checkpoints. Anything else is fixed by the run's config.json and refused here."""
+    p = argparse.ArgumentParser(add_help=False)
+    p.add_argument("--resume")
+    p.add_argument("--max-epochs", type=int, default=None)
+    p.add_argument("--time-budget-s", type=float, default=None)
+    p.add_argument("--checkpoint-every", type=int, default=5)
+    for flag in ("--coordinator-address", "--num-processes", "--process-id"):
+        p.add_argument(flag)  # read by _prelude
+    p.add_argument("--distributed", action="store_true")
+    known, rest = p.parse_known_args(argv)
+    if rest:
+        raise SystemExit(f"--resume: {' '.join(rest)} cannot change when a run resumes (its "
+                         f"config.json fixes it); allowed with --resume: {', '.join(RESUME_FLAGS)}")
+    return dict(max_epochs=known.max_epochs, time_budget_s=known.time_budget_s,
+                checkpoint_every=known.checkpoint_every)
+
+
 def _train(argv):
     from beag_jax.run import config_from_dict, train_run
 
@@ -118,7 +141,7 @@ def _train(argv):
         meta = json.load(open(meta_path))
         cfg = config_from_dict(meta["config"])
         res = train_run(cfg, resume, meta["seeds"], meta["base_seed"], resume=True,
-                        hparams=meta.get("hparams"))
+                        hparams=meta.get("hparams"), **_resume_kw(argv))
         _report(res)
         return
     try:

@@ -317,6 +317,16 @@ def test_cli_train_writes_config_metrics_and_plots(tmp_path):
         assert (out / f).exists(), f
     meta = json.load(open(out / "config.json"))
     assert meta["config"]["num_envs"] == 2
+    # --resume continues from the checkpoint for as long as its own --max-epochs says ...
+    resume = [sys.executable, "-m", "beag_jax.cli", "train", "--resume", str(out)]
+    res = subprocess.run(resume + ["--max-epochs", "1"], capture_output=True, text=True,
+                         timeout=600)
+    assert res.returncode == 0, res.stderr[-2000:]
+    epochs = [json.loads(line)["epoch"] for line in open(out / "metrics.jsonl")]
+    assert epochs == [1, 2], epochs  # epoch 0 is the warm-up
+    # ... and refuses what config.json fixes, naming what it allows.
+    bad = subprocess.run(resume + ["--seeds", "4"], capture_output=True, text=True, timeout=120)
+    assert bad.returncode != 0 and "--time-budget-s" in (bad.stderr + bad.stdout)
     bad = subprocess.run([sys.executable, "-m", "beag_jax.cli", "train", "--env", "nope"],
                          capture_output=True, text=True, timeout=120)
     assert bad.returncode != 0 and "valid names" in (bad.stderr + bad.stdout)

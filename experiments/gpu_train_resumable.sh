@@ -1,0 +1,29 @@
+#!/usr/bin/env bash
+# A training run that goes on over several device-tool calls while the machine stays warm.
+# The run directory (checkpoints included) and JAX's compilation cache live under runs/, which
+# git ignores, so the device tool keeps them between calls on a warm machine: the first call
+# starts the run, each later one resumes it (recompiling from the cache) for BUDGET_S more
+# seconds. Everything but the checkpoints is copied to $OUT/NAME after each call.
+#   bash experiments/gpu_train_resumable.sh NAME ENV BUDGET_S [extra beag train args...]
+# (the extra args only count when the run starts). If the machine went cold between calls,
+# runs/ is gone and the run starts afresh: the output says which happened.
+set -u
+name=$1; env=$2; budget=$3; shift 3
+source benchmarks/gpu_setup.sh
+export JAX_COMPILATION_CACHE_DIR=$PWD/runs/jax_cache
+run=runs/$name
+if [ -f $run/config.json ]; then
+  echo "resuming $run (epochs so far: $(wc -l < $run/metrics.jsonl) rows)"
+  args=(--resume $run --time-budget-s "$budget")
+else
+  echo "starting $run"
+  args=(--env "$env" --preset paper --out $run --time-budget-s "$budget" "$@")
+fi
+python3 -m beag_jax.cli train "${args[@]}" 2>&1 | grep -v -i -E "warn|warp" | tr '\r' '\n' \
+  | tail -25
+mkdir -p $OUT/$name
+for f in $run/*; do
+  case $(basename $f) in checkpoints|graphs|tb) ;; *) cp -r $f $OUT/$name/ ;; esac
+done
+tar -czf $OUT/${name}_graphs.tar.gz -C $run graphs
+du -sh $run
