@@ -488,15 +488,15 @@ def costs_to_go(
     times faster than the push form, and walking `succ` from the start yields the path in order.
 
     Args:
-      neighbors: (N, D) int32, -1 = no edge, valid entries packed at the front of each row.
+      neighbors: (N, D) int32, -1 = no edge.
       weights: (N, D) float32, non-negative; inf = no edge.
       exit_cost: (N,) float32, cost of leaving from each node (inf = not a target).
       sweeps_per_check: Jacobi sweeps between convergence tests (static). More sweeps cost a
         few wasted sweeps but fewer loop round trips, which pays on GPU.
       dense_slots, wide_rows: a faster layout for graphs whose rows mostly use few slots (the
         grid: 8 neighbours in 2-D, a refined node up to D). Sweeps then read the first
-        `dense_slots` slots of every row plus every slot of up to `wide_rows` rows that use
-        more (static sizes). The answer does not depend on them: it is bitwise the one of the
+        `dense_slots` slots of every row plus every slot of up to `wide_rows` rows with an edge
+        beyond them (static sizes). The answer does not depend on them: it is bitwise the one of the
         plain sweeps when the wide rows fit, and if more rows are wide, plain sweeps run on from
         the reduced layout's fixpoint until nothing improves (Bellman-Ford converges from any
         upper bound). None = plain sweeps over all D slots.
@@ -546,7 +546,7 @@ def costs_to_go(
     if dense_slots is None or dense_slots >= d:
         return run(plain_sweep, cost, succ, jnp.array(True))
 
-    is_wide = jnp.sum(valid, axis=1) > dense_slots
+    is_wide = jnp.any(valid[:, dense_slots:], axis=1)
     rows = jnp.nonzero(is_wide, size=wide_rows, fill_value=n)[0]  # n = padding, dropped
     rows_safe = jnp.minimum(rows, n - 1)
     nbs_d, w_d = nbs[:dense_slots], weights[:dense_slots]

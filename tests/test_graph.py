@@ -210,6 +210,9 @@ def test_costs_to_go_reduced_layout_gives_the_same_answer(seed, n, d, p_edge, ze
     fit, and still the exact costs (scipy) with valid successors when they do not. Node entry
     prices (zero, positive, inf) act as if added to every edge into the node."""
     rng, d, neighbors, weights, nb, wt = _padded_random_graph(seed, n, d, p_edge, zero_frac)
+    if seed % 2:  # edges anywhere in a row, not packed at the front
+        order = np.argsort(rng.random((PAD_N, PAD_D)), axis=1)
+        nb, wt = np.take_along_axis(nb, order, 1), np.take_along_axis(wt, order, 1)
     exit_cost = np.where(rng.random(n) < 0.3, rng.uniform(0, 5, n), np.inf).astype(np.float32)
     ex = np.full(PAD_N, np.inf, np.float32)
     ex[:n] = exit_cost
@@ -219,11 +222,11 @@ def test_costs_to_go_reduced_layout_gives_the_same_answer(seed, n, d, p_edge, ze
     args = jnp.asarray(nb), jnp.asarray(wt), jnp.asarray(ex)
     cost, succ = _ctg_reduced_jit(*args, 1, dense, wide, jnp.asarray(entry))
     plain_cost, plain_succ = _ctg_jit(*args, 1, None, 0, jnp.asarray(entry))
-    if np.sum(np.sum(nb >= 0, axis=1) > dense) <= wide:
+    if np.sum(np.any(nb[:, dense:] >= 0, axis=1)) <= wide:
         np.testing.assert_array_equal(cost, plain_cost)
         np.testing.assert_array_equal(succ, plain_succ)
     priced = np.where(nb >= 0, wt + entry[np.maximum(nb, 0)], np.inf).astype(np.float32)
-    _check_costs_to_go(n, d, neighbors, priced[:n, :d], nb, priced, exit_cost, cost, succ)
+    _check_costs_to_go(n, PAD_D, nb[:n], priced[:n], nb, priced, exit_cost, cost, succ)
 
 
 def test_shortest_paths_vmap_and_no_retrace():
