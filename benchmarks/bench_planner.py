@@ -31,6 +31,20 @@ def grid_for_capacity(cap: int, max_degree: int = 32):
     return cfg, lo, hi, G.init_graph(cfg, lo, hi)
 
 
+def wall_with_refined_gap(cfg, lo, hi, gs):
+    """The case the wide rows are for: a wall of cut nodes across the grid (column x = side/2)
+    and one refinement of a wall node, itself cut again, so that every route crosses the wall
+    through the new half-interval nodes, entering them by the old nodes' extra (wide) edges."""
+    pos, n0 = np.asarray(gs.pos), int(gs.num_nodes)
+    x = float(np.floor(hi[0] / 2))
+    wall = np.nonzero((np.abs(pos[:, 0] - x) < 1e-6) & (np.arange(len(pos)) < n0))[0]
+    gap = int(wall[len(wall) // 3])
+    gs = gs.replace(cut=gs.cut.at[wall].set(True),
+                    refine_count=gs.refine_count.at[wall].set(1).at[gap].set(0))
+    gs = G.make_refine(cfg, lo, hi)(gs, jax.random.key(0))
+    return gs.replace(cut=gs.cut.at[gap].set(True))
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--caps", nargs="+", type=int, default=[256, 1024])
@@ -44,6 +58,9 @@ def main():
     ap.add_argument("--dense-slots", type=int, default=0,
                     help="PlannerConfig.dense_slots (0 = the planner's default, 3^K - 1; "
                          ">= max-degree = plain sweeps over every slot)")
+    ap.add_argument("--wall-gap", action="store_true",
+                    help="also time FindPath across a wall of cut nodes through one refined "
+                         "gap, with 0 wide rows, the default and plain sweeps")
     ap.add_argument("--out", default=None)
     a = ap.parse_args()
     mlp = MLP((256, 256, 256), 1)
@@ -98,6 +115,24 @@ def main():
                             edges=int(np.sum(np.asarray(gs.neighbors) >= 0)),
                             jit_s=round(c2 - r2, 3), run_ms=round(r2 * 1e3, 3)))
             emit(rows[-2:], a.out)
+        if a.wall_gap:
+            wg = wall_with_refined_gap(cfg, lo, hi, gs)
+            wide = int(jnp.sum(jnp.any(wg.neighbors[:, 8:] >= 0, axis=1)))  # beyond 3^2 - 1
+            for s, (dense_w, wide_w) in itertools.product(
+                    a.seeds, [(None, 0), (None, None), (a.max_degree, None)]):
+                fp = P.make_find_path(P.PlannerConfig(direct_radius=1.0, dense_slots=dense_w,
+                                                      wide_rows=wide_w), G.euclidean_distance)
+                f = jax.jit(jax.vmap(lambda g, fp=fp: fp(g, start, goal, jnp.zeros(cap, bool))))
+                c, r, path = timed(f, jax.tree.map(lambda x: jnp.stack([x] * s), wg), repeats=5)
+                plain = dense_w is not None
+                rows.append(row(
+                    "find_path_wall_gap", capacity=cap, nodes=int(wg.num_nodes), seeds=s,
+                    max_degree=a.max_degree, wide_nodes=wide,
+                    dense_slots="all" if plain else 8,
+                    wide_rows="-" if plain else (cap // 8 if wide_w is None else wide_w),
+                    path_status=int(path.status[0]), path_len=int(path.length[0]),
+                    jit_s=round(c - r, 3), run_ms=round(r * 1e3, 3)))
+                emit(rows[-1:], a.out)
         if a.reference:
             import networkx as nx
             import scipy.sparse as sp
