@@ -12,7 +12,7 @@ nvidia-smi --query-gpu=name,memory.total --format=csv,noheader | tee $OUT/gpu.tx
 # Planner rows at 1024 nodes (1 and 4 sweeps per convergence test) and learner rows as training
 # runs them (run_updates) and as plain traced steps: 115 s of timeouts.
 planner_and_learner_rows() {
-  timeout 45 python3 benchmarks/bench_planner.py --caps 1024 --seeds 1 64 --sweeps 1 4 --out $R 2>&1 | grep '^{' | cut -c 1-300
+  timeout 60 python3 benchmarks/bench_planner.py --caps 1024 --seeds 1 64 --sweeps 1 4 --wall-gap --out $R 2>&1 | grep '^{' | cut -c 1-300
   timeout 40 python3 benchmarks/bench_update.py --seeds 8 64 --inner 20 --schedule static --out $R 2>&1 | grep '^{' | cut -c 230-600
   timeout 30 python3 benchmarks/bench_update.py --seeds 64 --inner 20 --schedule traced --out $R 2>&1 | grep '^{' | cut -c 230-600
 }

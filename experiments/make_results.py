@@ -140,6 +140,10 @@ def benchmark_tables() -> list[str]:
           "find_path_with_weights_and_refine",
           ["capacity", "nodes", "seeds", "sweeps_per_check", "max_degree", "dense_slots"],
           ["run_ms"])
+    table("FindPath across a wall of cut nodes through one refined gap (ms; `--wall-gap`): the "
+          "wide rows hold the old nodes' new edges, without them plain sweeps finish the job:",
+          "find_path_wall_gap", ["capacity", "nodes", "seeds", "wide_nodes", "dense_slots",
+                                 "wide_rows"], ["path_len", "run_ms"])
     table("networkx shortest_path on the same graph, timed interleaved with FindPath (ms):",
           "find_path_networkx",
           ["capacity", "nodes", "max_degree", "dense_slots"],
