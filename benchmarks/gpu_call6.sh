@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Device-tool call 6 (a shortened call: timeouts sum to 195 s + E2E_S, default 250): planner
+# Device-tool call 6 (a shortened call: timeouts sum to 210 s + E2E_S, default 250): planner
 # rows at 1024 nodes (1 and 4 sweeps per convergence test), learner rows as training runs them
 # (run_updates) and as plain traced steps, ant env rows at 4096 envs in RK4 and Euler, then one
 # end-to-end AntMaze-U epoch at 8 seeds x 40 envs x 1 update per env step with time shares.
