@@ -28,6 +28,7 @@ from mujoco import mjx
 
 from envs.base import GoalEnv
 from envs.layouts import LAYOUTS, Layout
+from envs.physics import make_physics_step
 
 # Leg geometry (rllab ant.xml): per leg the hip offset direction, hip/ankle joint axes, ranges.
 _LEGS = (
@@ -174,6 +175,7 @@ class AntMaze(GoalEnv):
         )
         self.mj_model = mujoco.MjModel.from_xml_string(self.xml)
         self.mjx_model = mjx.put_model(self.mj_model)
+        self.physics_step = make_physics_step(self.mj_model, self.mjx_model)
 
     @property
     def observation_size(self) -> int:
@@ -226,9 +228,7 @@ class AntMaze(GoalEnv):
 
     def step(self, state, action):
         data = state.pipeline_state.replace(ctrl=jnp.clip(action, -30.0, 30.0))
-        data = jax.lax.fori_loop(
-            0, self.frame_skip, lambda _, d: mjx.step(self.mjx_model, d), data
-        )
+        data = jax.lax.fori_loop(0, self.frame_skip, lambda _, d: self.physics_step(d), data)
         return self._finish_step(state, data, self._obs(data))
 
 

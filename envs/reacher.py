@@ -21,6 +21,7 @@ import numpy as np
 from mujoco import mjx
 
 from envs.base import GoalEnv
+from envs.physics import make_physics_step
 
 SHOULDER = (0.0, -0.188, 0.0)
 UPPER_ARM, FOREARM, HAND = 0.4, 0.321, 0.16828
@@ -154,6 +155,7 @@ class Reacher3DWall(GoalEnv):
         self.xml = REACHER_XML.replace('integrator="RK4"', f'integrator="{integrator}"')
         self.mj_model = mujoco.MjModel.from_xml_string(self.xml)
         self.mjx_model = mjx.put_model(self.mj_model)
+        self.physics_step = make_physics_step(self.mj_model, self.mjx_model)
 
     @property
     def observation_size(self) -> int:
@@ -197,6 +199,5 @@ class Reacher3DWall(GoalEnv):
 
     def step(self, state, action):
         data = state.pipeline_state.replace(ctrl=jnp.clip(action, -20.0, 20.0))
-        data = jax.lax.fori_loop(0, self.frame_skip, lambda _, d: mjx.step(self.mjx_model, d),
-                                 data)
+        data = jax.lax.fori_loop(0, self.frame_skip, lambda _, d: self.physics_step(d), data)
         return self._finish_step(state, data, self._obs(data))

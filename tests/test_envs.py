@@ -268,3 +268,80 @@ def test_importing_envs_turns_xla_cpu_fusion_emitters_off_unless_told_otherwise(
     assert kept == [f"{xla_cpu.FLAG}=true", "--xla_cpu_enable_fast_math"]
     late = _python("import jax; jax.numpy.zeros(1).block_until_ready(); import envs", None)
     assert f"{xla_cpu.FLAG}=false could not be set" in late.stderr
+
+
+# Every joint type on one chain that falls onto a floor (contacts, a joint limit, a motor).
+_JOINTS_XML = """
+<mujoco>
+  <option timestep="0.01" integrator="RK4"/>
+  <worldbody>
+    <geom type="plane" size="5 5 0.1"/>
+    <body pos="0 0 0.4">
+      <freejoint/>
+      <geom type="box" size="0.1 0.2 0.05" mass="1"/>
+      <body pos="0.2 0 0">
+        <joint name="ball" type="ball" damping="0.1"/>
+        <geom type="capsule" fromto="0 0 0 0.3 0 0" size="0.04"/>
+        <body pos="0.3 0 0">
+          <joint name="hinge" type="hinge" axis="0 1 0" range="-60 60" limited="true"/>
+          <geom type="capsule" fromto="0 0 0 0.2 0 0" size="0.03"/>
+          <body pos="0.2 0 0">
+            <joint name="slide" type="slide" axis="1 0 0" damping="1"/>
+            <geom type="sphere" size="0.05"/>
+          </body>
+        </body>
+      </body>
+    </body>
+  </worldbody>
+  <actuator><motor joint="hinge" gear="2"/></actuator>
+</mujoco>
+"""
+
+
+def _random_state(model, rng):
+    qpos = model.qpos0.copy()
+    qpos[:3] += rng.uniform(-0.1, 0.1, 3)
+    for adr in (3, 7):  # the free joint's and the ball's quaternions
+        q = rng.normal(size=4)
+        qpos[adr:adr + 4] = q / np.linalg.norm(q)
+    qpos[11:] = rng.uniform(-0.5, 0.5, 2)
+    return qpos, rng.normal(0.0, 2.0, model.nv)
+
+
+def test_integrate_pos_matches_mujoco():
+    from envs.physics import make_integrate_pos
+
+    model = mujoco.MjModel.from_xml_string(_JOINTS_XML)
+    integrate = jax.jit(make_integrate_pos(model), static_argnums=2)
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        qpos, qvel = _random_state(model, rng)
+        want = qpos.copy()
+        mujoco.mj_integratePos(model, want, qvel, 0.013)
+        got = integrate(jnp.asarray(qpos, jnp.float32), jnp.asarray(qvel, jnp.float32), 0.013)
+        np.testing.assert_allclose(got, want, atol=2e-6)
+
+
+def test_rolled_rk4_matches_mjx_step():
+    """The envs' physics step (RK4's stages in one rolled loop) against mjx.step, 40 substeps
+    through a fall onto the floor, with a motor pushing."""
+    from mujoco import mjx
+
+    from envs.physics import make_physics_step
+
+    model = mujoco.MjModel.from_xml_string(_JOINTS_XML)
+    m = mjx.put_model(model)
+    qpos, qvel = _random_state(model, np.random.default_rng(1))
+    d = mjx.make_data(m).replace(qpos=jnp.asarray(qpos, jnp.float32),
+                                 qvel=jnp.asarray(qvel, jnp.float32),
+                                 ctrl=jnp.ones(1, jnp.float32))
+    ours, ref = make_physics_step(model, m), lambda x: mjx.step(m, x)
+
+    def roll(step):
+        return jax.jit(lambda d: jax.lax.scan(lambda x, _: (step(x), (x.qpos, x.qvel)), d,
+                                              None, length=40)[1])
+
+    (q1, v1), (q2, v2) = roll(ours)(d), roll(ref)(d)
+    assert float(jnp.min(q2[:, 2])) < 0.3  # it did fall onto the floor
+    np.testing.assert_allclose(q1, q2, atol=1e-4)
+    np.testing.assert_allclose(v1, v2, atol=1e-3)
