@@ -223,7 +223,7 @@ class AntMaze(GoalEnv):
             qpos = qpos.at[:2].set(jnp.asarray(self.layout.start))
         qvel = self.reset_noise * jax.random.normal(key_v, (m.nv,))
         data = mjx.make_data(m).replace(qpos=qpos, qvel=qvel)
-        data = mjx.forward(m, data)
+        # No mjx.forward here: see GoalEnv.reset (the step starts with one).
         return self._new_state(data, self._obs(data), jnp.asarray(goal, jnp.float32))
 
     def step(self, state, action):

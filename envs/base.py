@@ -57,7 +57,15 @@ class GoalEnv(Env, abc.ABC):
 
     @abc.abstractmethod
     def reset_with_goal(self, key: jax.Array, goal: jax.Array) -> State:
-        """Reset the robot and chase `goal` (K,) this episode."""
+        """Reset the robot and chase `goal` (K,) this episode.
+
+        For the MJX envs, `pipeline_state` after a reset holds the start state (qpos, qvel)
+        but not what forward dynamics derives from it (body poses, contacts): the next step
+        starts with that forward pass anyway, so a reset skips it, and every compiled reset
+        site (the trainer has three) saves a copy of forward dynamics: on CPU, an AntMaze-U
+        epoch compiles in 39.8 s instead of 65.5 s. Call `mjx.forward(env.mjx_model, data)`
+        to read those quantities at a reset.
+        """
 
     def fixed_goal(self, key: jax.Array) -> jax.Array:
         """The evaluation goal (one of `eval_goals`, uniformly, if there are several)."""

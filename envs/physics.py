@@ -7,7 +7,10 @@ method is MuJoCo's mj_RungeKutta: the classic 4-stage tableau, each stage's stat
 the start state and the previous stage's slopes, positions integrated on the joint manifold
 (quaternions of free and ball joints rotated by the angular velocity, then normalised), and
 the next step's solver warm start taken from the last stage. tests/test_envs.py checks it
-against `mjx.step` and C MuJoCo.
+against `mjx.step` and C MuJoCo. Like C MuJoCo's mj_step, and unlike `mjx.step` (whose first
+forward pass writes a normalised quaternion back into qpos), it integrates from qpos as given:
+the ant's reset noise leaves its quaternion off unit length, as in the released code, and the
+first step's integration normalises it.
 
 Measured on this project's CPU (2 cores) against `mjx.step`, a 50-step rollout of 16 vmapped
 envs: compile 38.8 -> 13.0 s (AntMaze-U), 52.4 -> 17.1 s (Reacher3D-wall); speed the same or

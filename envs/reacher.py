@@ -191,7 +191,7 @@ class Reacher3DWall(GoalEnv):
         goal = jnp.asarray(goal, jnp.float32)
         qpos = jnp.zeros(m.nq).at[7:10].set(goal)
         data = mjx.make_data(m).replace(qpos=qpos, qvel=jnp.zeros(m.nv))
-        data = mjx.forward(m, data)
+        # No mjx.forward here: see GoalEnv.reset (the step starts with one).
         return self._new_state(data, self._obs(data), goal)
 
     def _obs(self, data):
