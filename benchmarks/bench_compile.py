@@ -1,0 +1,54 @@
+"""How long the trainer's two programs take to trace, lower and compile (nothing is run): the
+vmapped `init` (warm-up included) and `epoch`, for an env and preset, with the program's size.
+
+    python benchmarks/bench_compile.py --env antmaze-u --seeds 1 --num-envs 40 --out rows.jsonl
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import os
+import sys
+import time
+
+import jax
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+import envs  # noqa: E402
+from beag_jax.config import get_preset  # noqa: E402
+from beag_jax.train import make_train  # noqa: E402
+from benchmarks.common import emit, row  # noqa: E402
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--env", default="antmaze-u")
+    ap.add_argument("--preset", default="paper")
+    ap.add_argument("--seeds", type=int, default=1)
+    ap.add_argument("--num-envs", type=int, default=40)
+    ap.add_argument("--episodes-per-epoch", type=int, default=80)
+    ap.add_argument("--out", default=None)
+    a = ap.parse_args()
+    env = envs.make(a.env)
+    cfg = dataclasses.replace(get_preset(a.preset, a.env, env), num_envs=a.num_envs,
+                              episodes_per_epoch=a.episodes_per_epoch)
+    tr = make_train(cfg, env)
+    keys = jax.random.split(jax.random.key(0), a.seeds)
+    t0 = time.perf_counter()
+    state = jax.eval_shape(jax.vmap(tr.init), keys)  # the epoch's input, traced not run
+    fields = {"trace_init_shapes_s": round(time.perf_counter() - t0, 2)}
+    for name, fn, arg in (("init", jax.vmap(tr.init), keys), ("epoch", jax.vmap(tr.epoch), state)):
+        t0 = time.perf_counter()
+        lowered = jax.jit(fn).lower(arg)
+        t1 = time.perf_counter()
+        lowered.compile()
+        t2 = time.perf_counter()
+        fields.update({f"{name}_lower_s": round(t1 - t0, 2), f"{name}_compile_s": round(t2 - t1, 2),
+                       f"{name}_stablehlo_mchars": round(len(lowered.as_text()) / 1e6, 2)})
+    emit([row("train_compile", env=a.env, preset=a.preset, seeds=a.seeds, num_envs=a.num_envs,
+              integrator=cfg.integrator, **fields)], a.out)
+
+
+if __name__ == "__main__":
+    main()
