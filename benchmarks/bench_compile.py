@@ -47,7 +47,7 @@ def main():
         fields.update({f"{name}_lower_s": round(t1 - t0, 2), f"{name}_compile_s": round(t2 - t1, 2),
                        f"{name}_stablehlo_mchars": round(len(lowered.as_text()) / 1e6, 2)})
     emit([row("train_compile", env=a.env, preset=a.preset, seeds=a.seeds, num_envs=a.num_envs,
-              integrator=cfg.integrator, **fields)], a.out)
+              integrator=cfg.integrator or "default", **fields)], a.out)
 
 
 if __name__ == "__main__":
