@@ -156,6 +156,10 @@ def benchmark_tables() -> list[str]:
           "find_path_scipy_dijkstra",
           ["capacity", "nodes", "max_degree", "dense_slots"],
           ["run_ms", "find_path_ms_same_window", "scipy_over_find_path"])
+    table("Trainer programs' trace / lower / compile seconds (`bench_compile.py`, nothing run):",
+          "train_compile", ["env", "seeds", "num_envs"],
+          ["trace_init_shapes_s", "init_lower_s", "init_compile_s", "epoch_lower_s",
+           "epoch_compile_s", "epoch_stablehlo_mchars"])
     table("Training epoch end to end:", "train_epoch",
           ["env", "seeds", "num_envs", "updates_per_env_step"],
           ["env_steps_per_s", "jit_s", "share_learner", "share_physics", "share_eval",
