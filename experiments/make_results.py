@@ -103,14 +103,14 @@ def benchmark_tables() -> list[str]:
     defaults = {"schedule": "traced", "dtype": "float32", "kernels_per_update": "-",
                 "share_eval": "-", "max_degree": 24, "dense_slots": "all"}
 
-    def table(title, name, keys, values):
-        """One row per configuration `keys`: a re-measured one replaces its older row (the
-        files are in time order)."""
+    def table(title, name, keys, values, per_commit=False):
+        """One row per configuration `keys` (and commit, if `per_commit`: a before/after
+        record): a re-measured one replaces its older row (the files are in time order)."""
         latest = {}
         for r in rows:
             if r["name"] == name:
                 key = tuple(str(r.get(c, defaults.get(c))) for c in keys)
-                latest[(r["device_kind"], *key)] = r
+                latest[(r["device_kind"], *key, r.get("git_sha") if per_commit else "")] = r
         if not latest:
             return
         cols = keys + values
@@ -159,7 +159,7 @@ def benchmark_tables() -> list[str]:
     table("Trainer programs' trace / lower / compile seconds (`bench_compile.py`, nothing run):",
           "train_compile", ["env", "seeds", "num_envs"],
           ["trace_init_shapes_s", "init_lower_s", "init_compile_s", "epoch_lower_s",
-           "epoch_compile_s", "epoch_stablehlo_mchars"])
+           "epoch_compile_s", "epoch_stablehlo_mchars"], per_commit=True)
     table("Training epoch end to end:", "train_epoch",
           ["env", "seeds", "num_envs", "updates_per_env_step"],
           ["env_steps_per_s", "jit_s", "share_learner", "share_physics", "share_eval",
