@@ -79,11 +79,13 @@ def main():
             from mujoco import mjx
 
             from envs.ant_maze import ant_maze_xml
+            from envs.physics import make_physics_step
 
             plain.xml = ant_maze_xml(np.zeros((0, 4)), max_geom_pairs=None,
                                      integrator=a.integrator)
             plain.mj_model = mujoco.MjModel.from_xml_string(plain.xml)
             plain.mjx_model = mjx.put_model(plain.mj_model)
+            plain.physics_step = make_physics_step(plain.mj_model, plain.mjx_model)
             variants.append(("ant-no-walls", plain))
         for label, e in variants:
             for b in a.batches:
