@@ -7,6 +7,7 @@ plain ant (no walls) and, on CPU, C MuJoCo's `mujoco.rollout` on the same model.
 from __future__ import annotations
 
 import argparse
+import functools
 import os
 import sys
 import time
@@ -62,6 +63,8 @@ def main():
     ap.add_argument("--integrator", default="RK4")
     ap.add_argument("--plain", action="store_true", help="also the ant without walls")
     ap.add_argument("--c-rollout", action="store_true", help="also C MuJoCo, one thread")
+    ap.add_argument("--mjx-step", action="store_true",
+                    help="step with mjx.step instead of envs.physics (its RK4 unrolled): the A/B")
     ap.add_argument("--out", default=None)
     a = ap.parse_args()
     rows = []
@@ -88,11 +91,17 @@ def main():
             plain.physics_step = make_physics_step(plain.mj_model, plain.mjx_model)
             variants.append(("ant-no-walls", plain))
         for label, e in variants:
+            if a.mjx_step and hasattr(e, "physics_step"):
+                from mujoco import mjx
+
+                e.physics_step = functools.partial(mjx.step, e.mjx_model)
             for b in a.batches:
                 compile_s, run_s, sps = bench_env(e, b, a.steps)
                 extra = {}
                 if hasattr(e, "collision_summary"):
                     extra = e.collision_summary()
+                if a.mjx_step:
+                    extra["physics"] = "mjx.step"
                 rows.append(row("env_step", env=label, batch=b, steps=a.steps,
                                 integrator=a.integrator if label != "reacher3d-wall" else "RK4",
                                 jit_s=round(compile_s, 2), run_s=round(run_s, 4),
