@@ -100,8 +100,7 @@ def main():
                 extra = {}
                 if hasattr(e, "collision_summary"):
                     extra = e.collision_summary()
-                if a.mjx_step:
-                    extra["physics"] = "mjx.step"
+                extra["physics"] = "mjx.step" if a.mjx_step else "envs.physics"
                 rows.append(row("env_step", env=label, batch=b, steps=a.steps,
                                 integrator=a.integrator if label != "reacher3d-wall" else "RK4",
                                 jit_s=round(compile_s, 2), run_s=round(run_s, 4),
