@@ -62,6 +62,13 @@ class SweepArgs(TrainArgs):
     """FIELD=V1,V2,... (repeatable); FIELD is a TrainConfig path such as tau_n or graph.delta0."""
 
 
+def _distributed_flags(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--distributed", action="store_true")
+    p.add_argument("--coordinator-address", default=None)
+    p.add_argument("--num-processes", type=int, default=None)
+    p.add_argument("--process-id", type=int, default=None)
+
+
 def _prelude(argv, cls, prog):
     """Join the distributed runtime if asked (before JAX starts), then parse `cls` with the
     preset of --env/--preset as defaults. Returns (args, None) or (None, resume_dir)."""
@@ -71,10 +78,7 @@ def _prelude(argv, cls, prog):
     pre.add_argument("--env", default="point-maze-u")
     pre.add_argument("--preset", default="paper")
     pre.add_argument("--resume", default=None)
-    pre.add_argument("--distributed", action="store_true")
-    pre.add_argument("--coordinator-address", default=None)
-    pre.add_argument("--num-processes", type=int, default=None)
-    pre.add_argument("--process-id", type=int, default=None)
+    _distributed_flags(pre)
     known, _ = pre.parse_known_args(argv)
     if known.distributed or any(v is not None for v in (
             known.coordinator_address, known.num_processes, known.process_id)):
@@ -119,9 +123,7 @@ def _resume_kw(argv) -> dict:
     p.add_argument("--max-epochs", type=int, default=None)
     p.add_argument("--time-budget-s", type=float, default=None)
     p.add_argument("--checkpoint-every", type=int, default=5)
-    for flag in ("--coordinator-address", "--num-processes", "--process-id"):
-        p.add_argument(flag)  # read by _prelude
-    p.add_argument("--distributed", action="store_true")
+    _distributed_flags(p)  # read by _prelude
     known, rest = p.parse_known_args(argv)
     if rest:
         raise SystemExit(f"--resume: {' '.join(rest)} cannot change when a run resumes (its "

@@ -62,9 +62,8 @@ class GoalEnv(Env, abc.ABC):
         For the MJX envs, `pipeline_state` after a reset holds the start state (qpos, qvel)
         but not what forward dynamics derives from it (body poses, contacts): the next step
         starts with that forward pass anyway, so a reset skips it, and every compiled reset
-        site (the trainer has three) saves a copy of forward dynamics: on CPU, an AntMaze-U
-        epoch compiles in 39.8 s instead of 65.5 s. Call `mjx.forward(env.mjx_model, data)`
-        to read those quantities at a reset.
+        site (the trainer has four) saves a copy of forward dynamics (README, "Compile time").
+        Call `mjx.forward(env.mjx_model, data)` to read those quantities at a reset.
         """
 
     def fixed_goal(self, key: jax.Array) -> jax.Array:
