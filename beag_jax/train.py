@@ -16,14 +16,16 @@ FindPath at episode start. Each vector step:
    FindPath (Algorithm 5) on the shared graph and their own per-episode removals H'; at most
    `max_replans_per_step` of them per step, so the planner's per-step cost does not grow with
    `num_envs` (under `vmap`, "only when needed" would otherwise mean every env every step);
-   an env not served this step keeps its flag and its old target for one more step;
+   an env not served this step keeps its flag and its old target for one more step; a step
+   where no env of any seed is flagged skips the search (`skip_unless`);
 2. each env chases its current waypoint (or g past the path) with the exploring actor;
 3. reached (within `reach_radius`) and timed-out (> tau_t steps) waypoints are summed into the
    graph's counters; cuts follow (Algorithms 1, 3); a timed-out node joins that env's H';
 4. `updates_per_vector_step` gradient steps on HER batches.
 Every `chunk_length` steps (a divisor of T), refinements requested by FindPath are applied
 (Algorithm 6) and all edge weights are recomputed from the critic (Eq. 4). Under `vmap` a
-`lax.cond` would run both branches every step, so these periodic costs sit in the scan structure.
+`lax.cond` would run both branches every step, so these periodic costs sit in the scan
+structure, and the conditional ones (a search, a refinement) go through `skip_unless`.
 """
 
 from __future__ import annotations
@@ -136,10 +138,24 @@ def round_failures(tracker: Tracker, node: jax.Array, failed: jax.Array):
             round_fails - tracker.round_fails)
 
 
+def skip_unless(pred, fn, operand):
+    """`fn(operand)` if `pred`, else `operand`, skipping `fn` when `pred` is false even under
+    `vmap`. A `lax.cond` with a batched predicate becomes a select that runs both branches; a
+    `while_loop` of at most one pass runs its body only while some row still needs it, so a
+    batch of seeds pays for `fn` only on steps where at least one of them needs it."""
+    def body(carry):
+        _, x = carry
+        return jnp.zeros((), bool), fn(x)
+
+    _, out = jax.lax.while_loop(lambda c: c[0], body, (jnp.asarray(pred, bool), operand))
+    return out
+
+
 def replan_where_needed(find_path, graph, tracker: Tracker, env_state, cap: int | None = None):
     """New FindPath (Algorithm 5) for the flagged envs, highest priority first, at most
     `cap` of them (None = all envs); the others keep their paths and flags. Returns the
-    tracker and whether any new path needs a cut node."""
+    tracker and whether any new path needs a cut node. Steps where no env is flagged (most of
+    them: envs replan after a timeout or at g) skip the search (`skip_unless`)."""
     num = tracker.replan.shape[0]
     cap = num if cap is None else min(cap, num)
     score = tracker.replan
@@ -148,18 +164,22 @@ def replan_where_needed(find_path, graph, tracker: Tracker, env_state, cap: int 
     else:  # highest priority, then lowest env index (deterministic)
         _, rows = jax.lax.top_k(score * (num + 1) + (num - jnp.arange(num)), cap)
     take = score[rows] > 0
-    new = jax.vmap(find_path, in_axes=(None, 0, 0, 0))(
-        graph, env_state.info["achieved_goal"][rows], env_state.info["goal"][rows],
-        tracker.removed[rows],
-    )
-    tracker = tracker.replace(
-        path=_splice(tracker.path, new, rows, take),
-        index=tracker.index.at[rows].set(jnp.where(take, 0, tracker.index[rows])),
-        timer=tracker.timer.at[rows].set(jnp.where(take, 0, tracker.timer[rows])),
-        replan=tracker.replan.at[rows].set(jnp.where(take, 0, score[rows])),
-    )
-    needs_cut = jnp.any(take & (new.status == P.STATUS_NEEDS_CUT))
-    return tracker, needs_cut
+
+    def serve(carry):
+        tracker, _ = carry
+        new = jax.vmap(find_path, in_axes=(None, 0, 0, 0))(
+            graph, env_state.info["achieved_goal"][rows], env_state.info["goal"][rows],
+            tracker.removed[rows],
+        )
+        tracker = tracker.replace(
+            path=_splice(tracker.path, new, rows, take),
+            index=tracker.index.at[rows].set(jnp.where(take, 0, tracker.index[rows])),
+            timer=tracker.timer.at[rows].set(jnp.where(take, 0, tracker.timer[rows])),
+            replan=tracker.replan.at[rows].set(jnp.where(take, 0, score[rows])),
+        )
+        return tracker, jnp.any(take & (new.status == P.STATUS_NEEDS_CUT))
+
+    return skip_unless(jnp.any(take), serve, (tracker, jnp.zeros((), bool)))
 
 
 def run_updates(agent, agent_state: AgentState, sample: Callable, key: jax.Array,
@@ -272,8 +292,7 @@ def make_train(cfg: TrainConfig, env) -> Trainer:
         graph = ts.graph
         if cfg.refine_trigger == "path":
             # Algorithm 6, once per pending request (one per chunk).
-            refined = refine(graph, key_r)
-            graph = jax.tree.map(lambda a, b: jnp.where(ts.refine_pending, a, b), refined, graph)
+            graph = skip_unless(ts.refine_pending, lambda g: refine(g, key_r), graph)
         else:
             graph = _released_expand(graph, key_r)
         return ts.replace(graph=graph, key=key, refine_pending=jnp.zeros((), bool))
@@ -289,17 +308,19 @@ def make_train(cfg: TrainConfig, env) -> Trainer:
         frontier = jnp.any(valid & ((untried[:, None] & reached[nb])
                                     | (reached[:, None] & untried[nb])))
         fire = ~frontier & jnp.any(failed)
-        work = graph.replace(cut=failed)
         max_expand = 32
 
-        def body(i, carry):
-            g, key = carry
-            key, key_i = jax.random.split(key)
-            return refine(g, key_i), key
+        def expand(graph):
+            def body(i, carry):
+                g, key = carry
+                key, key_i = jax.random.split(key)
+                return refine(g, key_i), key
 
-        expanded, _ = jax.lax.fori_loop(0, max_expand, body, (work, key))
-        expanded = expanded.replace(cut=jnp.zeros_like(expanded.cut))
-        return jax.tree.map(lambda a, b: jnp.where(fire, a, b), expanded, graph)
+            work = graph.replace(cut=failed)
+            expanded, _ = jax.lax.fori_loop(0, max_expand, body, (work, key))
+            return expanded.replace(cut=jnp.zeros_like(expanded.cut))
+
+        return skip_unless(fire, expand, graph)
 
     # ---- one vector step of BEAG (Algorithm 1) ------------------------------------------------
     def make_find_path(ts: TrainState):

@@ -73,23 +73,7 @@ def main():
         env = envs.make(name, **kw)
         variants = [(name, env)]
         if a.plain and name.startswith("antmaze"):
-            from envs.ant_maze import AntMaze
-
-            plain = AntMaze("u", integrator=a.integrator)
-            plain.layout = plain.layout.__class__("none", (), plain.layout.goal_low,
-                                                  plain.layout.goal_high)
-            import mujoco
-            from mujoco import mjx
-
-            from envs.ant_maze import ant_maze_xml
-            from envs.physics import make_physics_step
-
-            plain.xml = ant_maze_xml(np.zeros((0, 4)), max_geom_pairs=None,
-                                     integrator=a.integrator)
-            plain.mj_model = mujoco.MjModel.from_xml_string(plain.xml)
-            plain.mjx_model = mjx.put_model(plain.mj_model)
-            plain.physics_step = make_physics_step(plain.mj_model, plain.mjx_model)
-            variants.append(("ant-no-walls", plain))
+            variants.append(("ant-no-walls", envs.make(name, walls=False, **kw)))
         for label, e in variants:
             if a.mjx_step and hasattr(e, "physics_step"):
                 from mujoco import mjx

@@ -18,7 +18,7 @@ Departures, for speed under MJX (which computes every admitted collision pair ea
 
 from __future__ import annotations
 
-import functools
+import dataclasses
 
 import jax
 import jax.numpy as jnp
@@ -140,8 +140,11 @@ class AntMaze(GoalEnv):
         max_geom_pairs: int | None = 8,
         reset_noise: float = 0.1,
         exact_start: bool = False,
+        walls: bool = True,
         name: str | None = None,
     ):
+        """`walls=False` keeps the layout's goal box, start and goals but builds no wall geoms:
+        the same ant on an open floor, the baseline of "walls cost at most 1.3x"."""
         self._check_goal_setting(goal_setting)
         if layout not in LAYOUTS:
             raise ValueError(f"layout={layout!r}; allowed: {sorted(LAYOUTS)}")
@@ -151,7 +154,9 @@ class AntMaze(GoalEnv):
                 f"frame_skip={frame_skip}, max_episode_steps={max_episode_steps}; both must be >= 1"
             )
         self.layout: Layout = LAYOUTS[layout]
-        self.name = name or f"antmaze-{layout}"
+        self.name = (name or f"antmaze-{layout}") + ("" if walls else "-no-walls")
+        if not walls:
+            self.layout = dataclasses.replace(self.layout, name=f"{layout}-no-walls", walls=())
         self.goal_setting = goal_setting
         goals = ANT_MAZES[layout] if eval_goals is None else eval_goals
         self.eval_goals = np.asarray(goals, np.float32).reshape(-1, 2)
@@ -238,9 +243,3 @@ def _read_numeric(model: mujoco.MjModel, name: str) -> int | None:
             adr = model.numeric_adr[i]
             return int(model.numeric_data[adr])
     return None
-
-
-@functools.cache
-def plain_ant_xml() -> str:
-    """The same ant with no walls (the speed baseline for 'walls cost at most 1.3x')."""
-    return ant_maze_xml(np.zeros((0, 4)), max_geom_pairs=None)

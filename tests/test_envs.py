@@ -139,6 +139,23 @@ def test_ant_model_matches_reference():
     assert env.collision_summary()["max_geom_pairs_read"] == 8
 
 
+def test_ant_without_walls_is_the_same_ant_on_an_open_floor():
+    """walls=False (the speed baseline of the walls-cost target) drops the wall geoms and
+    nothing else: same bodies, joints, actuators and options; every goal-box point is free."""
+    from envs.ant_maze import AntMaze
+
+    walled, open_ = envs.make("antmaze-u"), envs.make("antmaze-u", walls=False)
+    a, b = walled.mj_model, open_.mj_model
+    assert a.ngeom - b.ngeom == len(walled.layout.walls) > 0
+    assert (a.nbody, a.njnt, a.nu, a.nq) == (b.nbody, b.njnt, b.nu, b.nq)
+    np.testing.assert_array_equal(a.qpos0, b.qpos0)
+    assert open_.collision_summary()["walls"] == 0 and open_.name == "antmaze-u-no-walls"
+    np.testing.assert_array_equal(open_.goal_low, walled.goal_low)
+    inside_wall = np.array([[8.0, 8.0]])  # the U's central wall
+    assert not bool(walled.free_space(inside_wall)[0]) and bool(open_.free_space(inside_wall)[0])
+    assert isinstance(open_, AntMaze)
+
+
 def _c_mujoco_rollout(xml, qpos, qvel, actions, frame_skip, iterations=None):
     m = mujoco.MjModel.from_xml_string(xml)
     if iterations is not None:

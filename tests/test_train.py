@@ -395,6 +395,62 @@ def test_bounded_replanning_serves_highest_priority_first():
     np.testing.assert_array_equal(full.path.nodes[:, 0], [0, 7, 2, 3, 4])
 
 
+def test_skip_unless_runs_fn_only_when_some_row_needs_it():
+    """skip_unless is `where(pred, fn(x), x)` row by row under vmap, and runs fn not at all
+    when no row's predicate holds (a lax.cond under vmap would run it every time)."""
+    import jax
+    import jax.numpy as jnp
+
+    from beag_jax.train import skip_unless
+
+    calls = []
+
+    def fn(x):
+        jax.debug.callback(lambda v: calls.append(1), x)
+        return 2 * x + 1
+
+    batched = jax.jit(jax.vmap(lambda p, x: skip_unless(p, fn, x)))
+    x = jnp.arange(4.0)
+    np.testing.assert_array_equal(batched(jnp.array([True, False, True, False]), x), [1, 1, 5, 3])
+    assert calls
+    calls.clear()
+    np.testing.assert_array_equal(batched(jnp.zeros(4, bool), x), x)
+    assert not calls
+    assert float(jax.jit(lambda p: skip_unless(p, fn, jnp.float32(3)))(True)) == 7.0
+
+
+def test_replanning_skips_the_search_when_no_env_is_flagged():
+    import jax
+    import jax.numpy as jnp
+
+    from beag_jax import planner as P
+    from beag_jax.train import Tracker, replan_where_needed
+
+    e, p, k, n = 3, 2, 2, 4
+    old = P.Path(nodes=jnp.full((e, p), 7, jnp.int32), waypoints=jnp.zeros((e, p, k)),
+                 length=jnp.ones(e, jnp.int32), cost=jnp.zeros(e), status=jnp.zeros(e, jnp.int32))
+    tracker = Tracker(path=old, index=jnp.ones(e, jnp.int32), timer=jnp.full(e, 9, jnp.int32),
+                      removed=jnp.zeros((e, n), bool), replan=jnp.zeros(e, jnp.int32),
+                      fails=jnp.zeros((e, n), jnp.int32), round_fails=jnp.zeros(n, jnp.int32))
+    calls = []
+
+    def find_path(graph, start, goal, removed):
+        jax.debug.callback(lambda s: calls.append(1), start)
+        return P.Path(nodes=jnp.zeros(p, jnp.int32), waypoints=jnp.zeros((p, k)),
+                      length=jnp.int32(1), cost=jnp.float32(0.0), status=jnp.int32(P.STATUS_CLEAN))
+
+    class S:
+        info = {"achieved_goal": jnp.zeros((e, k)), "goal": jnp.zeros((e, k))}
+
+    run = jax.jit(lambda t: replan_where_needed(find_path, None, t, S, cap=2))
+    out, needs_cut = run(tracker)
+    assert not calls and not bool(needs_cut)
+    jax.tree.map(np.testing.assert_array_equal, out, tracker)
+    out, _ = run(tracker.replace(replan=jnp.array([0, 2, 0], jnp.int32)))
+    assert calls
+    np.testing.assert_array_equal(out.path.nodes[:, 0], [7, 0, 7])
+
+
 def test_capped_replanning_trains(compiled):
     """A cap below num_envs compiles, keeps shapes and gives finite metrics; with 2 updates per
     vector step the learner runs in static actor/critic blocks (train.py's `learn`)."""
