@@ -65,11 +65,15 @@ def main():
     ap.add_argument("--c-rollout", action="store_true", help="also C MuJoCo, one thread")
     ap.add_argument("--mjx-step", action="store_true",
                     help="step with mjx.step instead of envs.physics (its RK4 unrolled): the A/B")
+    ap.add_argument("--max-geom-pairs", type=int, default=None,
+                    help="AntMaze's wall pairs kept per geom-type pair (default: the env's 8)")
     ap.add_argument("--out", default=None)
     a = ap.parse_args()
     rows = []
     for name in a.envs:
         kw = {"integrator": a.integrator} if name.startswith("antmaze") else {}
+        if a.max_geom_pairs is not None and name.startswith("antmaze"):
+            kw["max_geom_pairs"] = a.max_geom_pairs
         env = envs.make(name, **kw)
         variants = [(name, env)]
         if a.plain and name.startswith("antmaze"):
