@@ -240,8 +240,24 @@ def run_updates(agent, agent_state: AgentState, sample: Callable, key: jax.Array
     return keep_if(metrics["train/nonfinite"] == 0, new, agent_state), metrics
 
 
-def make_train(cfg: TrainConfig, env) -> Trainer:
+MakeDistanceFn = Callable[[AgentState, G.GraphState, jax.Array], G.DistanceFn]
+"""(agent_state, graph, node_obs (N, obs)) -> d(u (M, K), v (M, K)) -> (M,): the distance
+behind Eq. 4's edge weights and FindPath's attach costs, rebuilt from the current state each
+time the trainer prices edges or plans."""
+
+
+def make_train(cfg: TrainConfig, env, make_distance_fn: MakeDistanceFn | None = None) -> Trainer:
+    """The BEAG trainer for `env` (see the module docstring).
+
+    `make_distance_fn` swaps the distance of Eq. 4 (edge weights) and of FindPath's attach
+    step for your own, e.g. a maze's true geodesic for an oracle baseline or another way of
+    forming the critic's state for a node; `cfg.edge_weights` is then not used. None: the
+    distance `cfg.edge_weights` names (the critic's d~ in the paper preset).
+    """
     cfg.validate(env)
+    if make_distance_fn is not None and not callable(make_distance_fn):
+        raise TypeError(f"make_distance_fn={make_distance_fn!r}; must be a callable "
+                        "(agent_state, graph, node_obs) -> distance_fn, or None")
     agent = make_agent(cfg.agent, env)
     t_len = cfg.horizon(env)
     chunk = cfg.chunk_length(env)
@@ -269,6 +285,8 @@ def make_train(cfg: TrainConfig, env) -> Trainer:
 
     # ---- distances (Eq. 4) -----------------------------------------------------------------
     def distance_fn_for(ts_agent: AgentState, graph: G.GraphState, node_obs: jax.Array):
+        if make_distance_fn is not None:
+            return make_distance_fn(ts_agent, graph, node_obs)
         if cfg.edge_weights == "euclidean":
             return G.euclidean_distance
         if cfg.edge_weights == "constant":
@@ -553,5 +571,5 @@ def make_train(cfg: TrainConfig, env) -> Trainer:
                    cfg.warmup_steps(env))
 
 
-__all__ = ["TRACED_FIELDS", "HParams", "TrainState", "Trainer", "Tracker", "default_hparams",
-           "make_train", "run_updates"]
+__all__ = ["TRACED_FIELDS", "HParams", "MakeDistanceFn", "TrainState", "Trainer", "Tracker",
+           "default_hparams", "make_train", "run_updates"]

@@ -395,6 +395,30 @@ def test_bounded_replanning_serves_highest_priority_first():
     np.testing.assert_array_equal(full.path.nodes[:, 0], [0, 7, 2, 3, 4])
 
 
+def test_a_swapped_distance_prices_every_edge_and_the_plans():
+    """make_train(..., make_distance_fn): the user's distance, not the critic, gives every edge
+    weight (Eq. 4) and the planner's attach costs; a non-callable is refused up front."""
+    from beag_jax import graph as G
+
+    cfg = tiny()
+    env = _env(cfg)
+    seen = []
+
+    def make_distance_fn(agent_state, graph, node_obs):
+        seen.append(node_obs.shape)
+        return G.constant_distance(7.0)
+
+    tr = make_train(cfg, env, make_distance_fn)
+    ts, m = jax.jit(tr.epoch)(jax.jit(tr.init)(jax.random.key(0)))
+    g = ts.graph
+    w = np.asarray(g.base_weight)[np.asarray(g.neighbors) >= 0]
+    assert w.size > 0 and np.all(w == 7.0)
+    assert seen and seen[0] == (cfg.graph.max_nodes, env.observation_size)
+    assert np.isfinite(float(m["eval/final_dist"]))
+    with pytest.raises(TypeError, match="make_distance_fn=3"):
+        make_train(cfg, env, 3)
+
+
 def test_skip_unless_runs_fn_only_when_some_row_needs_it():
     """skip_unless is `where(pred, fn(x), x)` row by row under vmap, and runs fn not at all
     when no row's predicate holds (a lax.cond under vmap would run it every time)."""
