@@ -54,7 +54,8 @@ class Tracker:
     timer: jax.Array  # (E,) int32, chase time t_tr
     removed: jax.Array  # (E, N) bool, nodes removed for this episode (H')
     replan: jax.Array  # (E,) int32, replan priority before acting (0 = keep the path)
-    fails: jax.Array  # (E, N) int32, times each env failed each node this episode
+    fails: jax.Array  # (E, N) int32, times each env failed each node this episode (per_round;
+    #                   (E, 0) under per_env, which never reads it)
     round_fails: jax.Array  # (N,) int32, max over envs of `fails`: what n^a got this round
 
 
@@ -421,6 +422,8 @@ def make_train(cfg: TrainConfig, env, make_distance_fn: MakeDistanceFn | None = 
                         "train/timeouts": timeout.sum()}
         return (ts, next_state, tracker), (metrics, step_metrics)
 
+    n_fails = n if cfg.failure_rule == "per_round" else 0
+
     def fresh_tracker(num):
         p = cfg.planner.max_path_len
         empty = P.Path(
@@ -429,7 +432,8 @@ def make_train(cfg: TrainConfig, env, make_distance_fn: MakeDistanceFn | None = 
         )
         return Tracker(path=empty, index=jnp.zeros(num, jnp.int32), timer=jnp.zeros(num, jnp.int32),
                        removed=jnp.zeros((num, n), bool), replan=jnp.ones(num, jnp.int32),
-                       fails=jnp.zeros((num, n), jnp.int32), round_fails=jnp.zeros(n, jnp.int32))
+                       fails=jnp.zeros((num, n_fails), jnp.int32),
+                       round_fails=jnp.zeros(n_fails, jnp.int32))
 
     def train_episode(ts: TrainState, _):
         key, key_reset = jax.random.split(ts.key)
