@@ -261,10 +261,15 @@ def released_preset(env_name: str, env) -> TrainConfig:
         weights, radius = "euclidean", 2.0
         dense_slots = None
     goal_setting = "fixed" if env_name.startswith(("reacher", "antmaze-complex")) else "random"
+    # The released scripts time a waypoint out after 100 steps, half the paper's 200. The toy
+    # point maze is not in them: its 100-step episodes would leave no room for a timeout, so it
+    # keeps that ratio to its own paper tau_t (30 -> 15) instead.
+    released_tau_t = (base.tau_t // 2 if env_name == "point-maze-u"
+                      else min(100, env.max_episode_steps - 1))
     return dataclasses.replace(
         base,
         goal_setting=goal_setting,
-        tau_t=min(100, env.max_episode_steps - 1),
+        tau_t=released_tau_t,
         edge_weights=weights,
         constant_weight=2.0,
         refine_trigger="released",

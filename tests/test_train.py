@@ -212,7 +212,10 @@ def test_released_preset_builds_and_runs_one_epoch():
     env = envs.make("point-maze-u", max_episode_steps=40)
     rel = get_preset("released-code", "point-maze-u", env)
     assert rel.graph.layout == "random" and rel.planner.flat_penalty == 1000.0
-    assert rel.tau_t == 39 and rel.edge_weights == "constant"
+    # Half the paper's tau_t, as released (100 vs 200); the point maze's paper tau_t is 30.
+    assert rel.tau_t == 15 and rel.edge_weights == "constant"
+    ant = envs.make("antmaze-u")
+    assert get_preset("released-code", "antmaze-u", ant).tau_t == 100
     cfg = dataclasses.replace(rel, **{k: v for k, v in dataclasses.asdict(tiny()).items()
                                       if k in ("num_envs", "episode_length", "batch_size",
                                                "warmup_episodes", "episodes_per_epoch",
