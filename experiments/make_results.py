@@ -29,6 +29,16 @@ def steps_to(rows, seed, thr=0.9, key="eval/success"):
     return None
 
 
+def _graph_text(cfg: dict) -> str:
+    """The node set and refinement rule, which tell the two presets apart."""
+    g = cfg["graph"]
+    if g.get("layout") == "random":
+        nodes = f"{g['num_random_nodes']} random nodes (edges within {g['random_edge_radius']})"
+    else:
+        nodes = f"grid delta0 {g['delta0']} ({g.get('connectivity', 'linf')} edges)"
+    return f"{nodes}, refinement {cfg.get('refine_trigger', 'path')}"
+
+
 def summarize(run_dir: str) -> str:
     meta = json.load(open(os.path.join(run_dir, "config.json")))
     info = json.load(open(os.path.join(run_dir, "run_info.json")))
@@ -54,7 +64,7 @@ def summarize(run_dir: str) -> str:
         f"(first epoch incl. compile {info['first_epoch_s_incl_compile']:.0f} s)",
         f"- settings (config.json): num_envs {cfg['num_envs']}, "
         f"updates/env step {cfg['updates_per_env_step']}, batch {cfg['batch_size']}, "
-        f"tau_t {cfg['tau_t']}, delta0 {cfg['graph']['delta0']}, "
+        f"tau_t {cfg['tau_t']}, {_graph_text(cfg)}, "
         f"edge weights {cfg['edge_weights']}, goal setting {cfg['goal_setting']}, "
         # (runs from before failure_rule existed summed every env's failures)
         f"failures counted {cfg.get('failure_rule', 'per_env')}, "
