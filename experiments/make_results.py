@@ -112,7 +112,7 @@ def benchmark_tables() -> list[str]:
     # Rows written before a column existed ran what that column's default names.
     defaults = {"schedule": "traced", "dtype": "float32", "kernels_per_update": "-",
                 "share_eval": "-", "max_degree": 24, "dense_slots": "all",
-                "physics": "mjx.step"}
+                "physics": "mjx.step", "max_geom_pairs_read": "-", "contacts_allocated": "-"}
 
     def table(title, name, keys, values, per_commit=False):
         """One row per configuration `keys` (and commit, if `per_commit`: a before/after
@@ -133,8 +133,11 @@ def benchmark_tables() -> list[str]:
                        + f" | {r.get('git_sha', '')} |")
         out.append("")
 
-    table("Env steps/s (random actions, compile apart):", "env_step",
-          ["env", "integrator", "physics", "batch"], ["steps_per_s", "jit_s"])
+    table("Env steps/s (random actions, compile apart; max_geom_pairs_read: the wall pairs MJX "
+          "keeps per geom-type pair, as MJX reads it; contacts_allocated: its contact slots):",
+          "env_step",
+          ["env", "integrator", "physics", "max_geom_pairs_read", "batch"],
+          ["contacts_allocated", "steps_per_s", "jit_s"])
     table("C MuJoCo `rollout`, one thread, same model:", "env_step_c_mujoco_rollout",
           ["env", "integrator", "batch"], ["steps_per_s"])
     table("Learner update (batch 1024, 3x256 nets; matmul_tflops_f32 is a 4096^3 matmul timed "
