@@ -142,8 +142,11 @@ def _train(argv):
             raise SystemExit(f"--resume {resume!r}: no config.json there")
         meta = json.load(open(meta_path))
         cfg = config_from_dict(meta["config"])
-        res = train_run(cfg, resume, meta["seeds"], meta["base_seed"], resume=True,
-                        hparams=meta.get("hparams"), **_resume_kw(argv))
+        try:
+            res = train_run(cfg, resume, meta["seeds"], meta["base_seed"], resume=True,
+                            hparams=meta.get("hparams"), **_resume_kw(argv))
+        except ValueError as e:
+            raise SystemExit(f"error: {e}") from None
         _report(res)
         return
     try:
@@ -211,7 +214,11 @@ def _eval(argv):
     a = p.parse_args(argv)
     from beag_jax.evaluate import evaluate_run
 
-    for seed, m in evaluate_run(a.run_dir).items():
+    try:
+        results = evaluate_run(a.run_dir)
+    except ValueError as e:
+        raise SystemExit(f"error: {e}") from None
+    for seed, m in results.items():
         print(f"seed {seed}: " + ", ".join(f"{k} {v:.3f}" for k, v in m.items()))
 
 

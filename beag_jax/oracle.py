@@ -25,6 +25,61 @@ def segment_free(layout: Layout, u: np.ndarray, v: np.ndarray, clearance: float)
     return bool(np.all(layout.free_space(pts, margin=clearance)))
 
 
+def make_geodesic_distance(layout: Layout, resolution: float = 1.0,
+                           clearance: float = 0.0) -> G.DistanceFn:
+    """The maze's true shortest-path length between goal points, as a DistanceFn: a perfect
+    d~(u, v) for Eq. 4, to separate what BEAG's planner does from the critic's errors.
+
+    The goal box is sampled every `resolution`; lattice points `clearance` away from every wall
+    are joined to their 8 neighbours (Euclidean length) where the segment between them is free,
+    and all-pairs lengths come from scipy's Dijkstra, once, here. `d(u, v)` (batched, (M, K))
+    looks up the lattice points nearest to u and v: inf if either lies in a wall (or too close
+    to one) or no free route joins them. Exact on the lattice; off it, within about one
+    `resolution` of the true length. The table holds P^2 float32 for P lattice points (the U
+    maze at resolution 1: 625 points, 1.6 MB), so keep P small.
+    """
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import dijkstra
+
+    if not resolution > 0:
+        raise ValueError(f"resolution={resolution}; must be > 0")
+    lo, hi = np.asarray(layout.goal_low, float), np.asarray(layout.goal_high, float)
+    shape = np.floor((hi - lo) / resolution + 1e-9).astype(int) + 1
+    axes = [lo[i] + resolution * np.arange(shape[i]) for i in range(2)]
+    pts = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 2)
+    free = layout.free_space(pts, margin=clearance)
+    rows, cols, lengths = [], [], []
+    i, j = np.meshgrid(np.arange(shape[0]), np.arange(shape[1]), indexing="ij")
+    for di, dj in ((1, 0), (0, 1), (1, 1), (1, -1)):  # each undirected lattice edge once
+        i2, j2 = i + di, j + dj
+        inside = (i2 >= 0) & (i2 < shape[0]) & (j2 >= 0) & (j2 < shape[1])
+        a = i[inside] * shape[1] + j[inside]
+        b = i2[inside] * shape[1] + j2[inside]
+        ok = free[a] & free[b]
+        ok[ok] = [segment_free(layout, pts[i], pts[j], clearance) for i, j in zip(a[ok], b[ok])]
+        step = resolution * float(np.hypot(di, dj))
+        rows += [a[ok], b[ok]]
+        cols += [b[ok], a[ok]]
+        lengths += [np.full(2 * int(ok.sum()), step)]
+    n = len(pts)
+    adj = coo_matrix((np.concatenate(lengths), (np.concatenate(rows), np.concatenate(cols))),
+                     shape=(n, n)).tocsr()
+    table = dijkstra(adj, directed=False).astype(np.float32)
+    table[~free] = np.inf
+    table[:, ~free] = np.inf
+    table = jnp.asarray(table)
+    lo_j, shape_j = jnp.asarray(lo, jnp.float32), jnp.asarray(shape)
+
+    def nearest(x):
+        ij = jnp.clip(jnp.round((x - lo_j) / resolution).astype(jnp.int32), 0, shape_j - 1)
+        return ij[..., 0] * shape[1] + ij[..., 1]
+
+    def distance(u, v):
+        return table[nearest(u), nearest(v)]
+
+    return distance
+
+
 @dataclasses.dataclass
 class OracleRun:
     graph: G.GraphState

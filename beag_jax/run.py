@@ -127,6 +127,7 @@ def train_run(
     time_budget_s: float | None = None,
     save_checkpoints: bool = True,
     hparams: dict[str, list] | None = None,
+    make_distance_fn=None,
 ) -> RunResult:
     """Train `seeds` seeds of `cfg` into `run_dir` (created); `resume` continues from its last
     checkpoint. `max_epochs` stops early (the config's epoch count stays the target), and so
@@ -139,8 +140,13 @@ def train_run(
     the merged view into RUN_DIR; the returned rows are then the merged ones.
 
     `hparams` gives per-row values of traced fields (beag_jax.train.TRACED_FIELDS), one list
-    entry per entry of `seeds` (which may then repeat a seed): one program trains every row."""
+    entry per entry of `seeds` (which may then repeat a seed): one program trains every row.
+
+    `make_distance_fn` swaps Eq. 4's distance (see `make_train`). config.json records its
+    name, not the function: pass the same one again to resume such a run."""
     seed_list = list(range(seeds)) if isinstance(seeds, int) else list(seeds)
+    if resume:
+        check_distance_fn(run_dir, make_distance_fn, "resume")
     if not seed_list:
         raise ValueError(f"seeds={seeds}; must be >= 1")
     hparams = _check_hparams(cfg, hparams or {}, len(seed_list))
@@ -148,7 +154,8 @@ def train_run(
         raise ValueError(f"checkpoint_every={checkpoint_every}; must be >= 1")
     kw = dict(base_seed=base_seed, resume=resume, max_epochs=max_epochs,
               checkpoint_every=checkpoint_every, graph_every=graph_every, progress=progress,
-              on_epoch=on_epoch, time_budget_s=time_budget_s, save_checkpoints=save_checkpoints)
+              on_epoch=on_epoch, time_budget_s=time_budget_s, save_checkpoints=save_checkpoints,
+              make_distance_fn=make_distance_fn)
     nproc = jax.process_count()
     if nproc == 1:
         return _train_seeds(cfg, run_dir, seed_list, hparams, **kw)
@@ -165,10 +172,11 @@ def train_run(
         if sweep["blocks"] != blocks:
             raise ValueError(f"--resume {run_dir!r}: it ran with {sweep['num_processes']} "
                              f"processes; relaunch it with that many (got {nproc})")
-    trainer = make_train(cfg, make_env(cfg))  # refuse a bad config in every process first
+    # refuse a bad config in every process first
+    trainer = make_train(cfg, make_env(cfg), make_distance_fn)
     if pid == 0 and not resume:
         os.makedirs(run_dir, exist_ok=True)
-        _write_meta(run_dir, cfg, seed_list, base_seed, trainer, hparams)
+        _write_meta(run_dir, cfg, seed_list, base_seed, trainer, hparams, make_distance_fn)
         with open(sweep_path, "w") as f:
             json.dump({"num_processes": nproc, "seeds": seed_list, "blocks": blocks}, f)
     mine = blocks[pid]
@@ -192,6 +200,20 @@ def train_run(
     return dataclasses.replace(local, run_dir=run_dir, rows=rows)
 
 
+def check_distance_fn(run_dir: str, make_distance_fn, what: str) -> None:
+    """Refuse to resume or evaluate a run without the swapped distance it was trained with:
+    its edge weights and plans would silently come from `cfg.edge_weights` instead."""
+    path = os.path.join(run_dir, "config.json")
+    if not os.path.exists(path):
+        return
+    with open(path) as f:
+        recorded = json.load(f).get("make_distance_fn")
+    if recorded is not None and make_distance_fn is None:
+        raise ValueError(f"{run_dir!r} was trained with make_distance_fn={recorded}; {what} it "
+                         "from Python with that function (train_run / evaluate_run "
+                         "make_distance_fn=...): the command line cannot rebuild it")
+
+
 def _check_hparams(cfg: TrainConfig, hparams: dict[str, list], rows: int) -> dict[str, list]:
     """Per-row traced values: known fields, one value per row, each row a valid config."""
     if not hparams:
@@ -208,24 +230,29 @@ def _check_hparams(cfg: TrainConfig, hparams: dict[str, list], rows: int) -> dic
     return {f: list(v) for f, v in hparams.items()}
 
 
-def _write_meta(run_dir, cfg, seed_list, base_seed, trainer, hparams) -> None:
+def _write_meta(run_dir, cfg, seed_list, base_seed, trainer, hparams,
+                make_distance_fn=None) -> None:
+    meta = {"config": config_to_dict(cfg), "seeds": seed_list, "base_seed": base_seed,
+            "hparams": hparams, "num_epochs": trainer.num_epochs,
+            "steps_per_epoch": trainer.steps_per_epoch, "warmup_steps": trainer.warmup_steps}
+    if make_distance_fn is not None:  # cfg.edge_weights is not what priced the edges
+        meta["make_distance_fn"] = (f"{getattr(make_distance_fn, '__module__', '?')}."
+                                    f"{getattr(make_distance_fn, '__qualname__', make_distance_fn)}")
     with open(os.path.join(run_dir, "config.json"), "w") as f:
-        json.dump({"config": config_to_dict(cfg), "seeds": seed_list, "base_seed": base_seed,
-                   "hparams": hparams, "num_epochs": trainer.num_epochs,
-                   "steps_per_epoch": trainer.steps_per_epoch,
-                   "warmup_steps": trainer.warmup_steps}, f, indent=2)
+        json.dump(meta, f, indent=2)
 
 
 def _train_seeds(cfg: TrainConfig, run_dir: str, seed_list: list[int],
                  hparams: dict[str, list], base_seed: int,
                  resume: bool, max_epochs: int | None, checkpoint_every: int, graph_every: int,
                  progress: bool, on_epoch, time_budget_s: float | None,
-                 save_checkpoints: bool) -> RunResult:
+                 save_checkpoints: bool, make_distance_fn=None) -> RunResult:
     env = make_env(cfg)
-    trainer = make_train(cfg, env)  # validates the config before anything is traced
+    # validates the config before anything is traced
+    trainer = make_train(cfg, env, make_distance_fn)
     os.makedirs(run_dir, exist_ok=True)
     if not resume:
-        _write_meta(run_dir, cfg, seed_list, base_seed, trainer, hparams)
+        _write_meta(run_dir, cfg, seed_list, base_seed, trainer, hparams, make_distance_fn)
     keys = seed_keys(base_seed, seed_list)
     hp = jax.vmap(lambda i: default_hparams(cfg, env, **{f: jnp.asarray(v)[i]
                                                          for f, v in hparams.items()}))(

@@ -136,3 +136,17 @@ def test_oracle_refines_through_the_bottleneck_only_when_needed():
     for a, b in zip(pts[:-1], pts[1:], strict=True):
         assert O.segment_free(layout, a, b, 0.5)
     assert O.path_length(pts) <= O.theorem_5_4_bound(48.0, 8.0, 2)
+
+
+def test_geodesic_distance_matches_hand_worked_routes():
+    """The U maze at resolution 1 with closed walls: around the wall from (0, 0) to (0, 16) the
+    lattice route hugs it, (3, 3), (12, 3), (13, 4), (13, 12), (12, 13), (3, 13): 26 straight
+    and 8 diagonal steps. Line of sight gives the Euclidean length; wall points are inf."""
+    d = O.make_geodesic_distance(LAYOUTS["u"], resolution=1.0)
+    u = jnp.array([[0.0, 0.0], [0.0, 16.0], [0.0, 0.0], [16.0, 0.0], [8.0, 8.0], [0.2, -0.3]])
+    v = jnp.array([[0.0, 16.0], [0.0, 0.0], [3.0, 3.0], [16.0, 16.0], [0.0, 0.0], [8.1, 0.4]])
+    np.testing.assert_allclose(np.asarray(d(u, v)),
+                               [26 + 8 * np.sqrt(2), 26 + 8 * np.sqrt(2), 3 * np.sqrt(2), 16.0,
+                                np.inf, 8.0], rtol=1e-6)
+    with pytest.raises(ValueError, match="resolution=0"):
+        O.make_geodesic_distance(LAYOUTS["u"], resolution=0)

@@ -422,6 +422,31 @@ def test_a_swapped_distance_prices_every_edge_and_the_plans():
         make_train(cfg, env, 3)
 
 
+def _constant_seven(agent_state, graph, node_obs):
+    from beag_jax import graph as G
+
+    return G.constant_distance(7.0)
+
+
+def test_a_run_with_a_swapped_distance_records_it_and_needs_it_to_resume(tmp_path):
+    """train_run records the swapped distance's name; resuming or evaluating the run without
+    it is refused (the CLI cannot rebuild a function), with it both work."""
+    from beag_jax.evaluate import evaluate_run
+
+    cfg, run = tiny(), str(tmp_path / "run")
+    train_run(cfg, run, seeds=1, max_epochs=1, progress=False, make_distance_fn=_constant_seven)
+    assert json.load(open(os.path.join(run, "config.json")))["make_distance_fn"].endswith(
+        "_constant_seven")
+    with pytest.raises(ValueError, match="make_distance_fn=.*_constant_seven"):
+        train_run(cfg, run, seeds=1, resume=True, max_epochs=1, progress=False)
+    with pytest.raises(ValueError, match="evaluate it from Python"):
+        evaluate_run(run)
+    res = train_run(cfg, run, seeds=1, resume=True, max_epochs=1, progress=False,
+                    make_distance_fn=_constant_seven)
+    assert res.epochs_done == 2
+    assert set(evaluate_run(run, make_distance_fn=_constant_seven)) == {0}
+
+
 def test_skip_unless_runs_fn_only_when_some_row_needs_it():
     """skip_unless is `where(pred, fn(x), x)` row by row under vmap, and runs fn not at all
     when no row's predicate holds (a lax.cond under vmap would run it every time)."""
