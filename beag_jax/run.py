@@ -236,8 +236,9 @@ def _write_meta(run_dir, cfg, seed_list, base_seed, trainer, hparams,
             "hparams": hparams, "num_epochs": trainer.num_epochs,
             "steps_per_epoch": trainer.steps_per_epoch, "warmup_steps": trainer.warmup_steps}
     if make_distance_fn is not None:  # cfg.edge_weights is not what priced the edges
-        meta["make_distance_fn"] = (f"{getattr(make_distance_fn, '__module__', '?')}."
-                                    f"{getattr(make_distance_fn, '__qualname__', make_distance_fn)}")
+        fn = make_distance_fn
+        meta["make_distance_fn"] = (f"{getattr(fn, '__module__', '?')}."
+                                    f"{getattr(fn, '__qualname__', repr(fn))}")
     with open(os.path.join(run_dir, "config.json"), "w") as f:
         json.dump(meta, f, indent=2)
 
