@@ -236,9 +236,9 @@ def _write_meta(run_dir, cfg, seed_list, base_seed, trainer, hparams,
             "hparams": hparams, "num_epochs": trainer.num_epochs,
             "steps_per_epoch": trainer.steps_per_epoch, "warmup_steps": trainer.warmup_steps}
     if make_distance_fn is not None:  # cfg.edge_weights is not what priced the edges
-        fn = make_distance_fn
-        meta["make_distance_fn"] = (f"{getattr(fn, '__module__', '?')}."
-                                    f"{getattr(fn, '__qualname__', repr(fn))}")
+        fn = make_distance_fn if hasattr(make_distance_fn, "__qualname__") else \
+            type(make_distance_fn)  # a callable object: name its class
+        meta["make_distance_fn"] = f"{fn.__module__}.{fn.__qualname__}"
     with open(os.path.join(run_dir, "config.json"), "w") as f:
         json.dump(meta, f, indent=2)
 
