@@ -65,7 +65,8 @@ def summarize(run_dir: str) -> str:
         f"- settings (config.json): num_envs {cfg['num_envs']}, "
         f"updates/env step {cfg['updates_per_env_step']}, batch {cfg['batch_size']}, "
         f"tau_t {cfg['tau_t']}, {_graph_text(cfg)}, "
-        f"edge weights {cfg['edge_weights']}, goal setting {cfg['goal_setting']}, "
+        f"edge weights {meta.get('make_distance_fn') or cfg['edge_weights']}, "
+        f"goal setting {cfg['goal_setting']}, "
         # (runs from before failure_rule existed summed every env's failures)
         f"failures counted {cfg.get('failure_rule', 'per_env')}, "
         f"network compute dtype "
