@@ -75,10 +75,11 @@ def main():
         if a.max_geom_pairs is not None and name.startswith("antmaze"):
             kw["max_geom_pairs"] = a.max_geom_pairs
         env = envs.make(name, **kw)
-        variants = [(name, env)]
+        variants = [env]
         if a.plain and name.startswith("antmaze"):
-            variants.append(("ant-no-walls", envs.make(name, walls=False, **kw)))
-        for label, e in variants:
+            variants.append(envs.make(name, walls=False, **kw))  # named <env>-no-walls
+        for e in variants:
+            label = e.name if e is not env else name
             if a.mjx_step and hasattr(e, "physics_step"):
                 from mujoco import mjx
 

@@ -139,6 +139,7 @@ def benchmark_tables() -> list[str]:
           "env_step",
           ["env", "integrator", "physics", "max_geom_pairs_read", "batch"],
           ["contacts_allocated", "steps_per_s", "jit_s"])
+    walls_cost_table(rows, out)
     table("C MuJoCo `rollout`, one thread, same model:", "env_step_c_mujoco_rollout",
           ["env", "integrator", "batch"], ["steps_per_s"])
     table("Learner update (batch 1024, 3x256 nets; matmul_tflops_f32 is a 4096^3 matmul timed "
@@ -183,6 +184,35 @@ def benchmark_tables() -> list[str]:
           "sweep_scaling", ["env", "seeds", "processes", "devices_per_process"],
           ["env_steps_per_s", "startup_s", "barrier_and_merge_s", "wall_s"])
     return out
+
+
+def walls_cost_table(rows: list[dict], out: list[str]) -> None:
+    """Issue 2's walls ratio: the ant without walls over the same maze with them, from rows at
+    one commit (same card, integrator, physics and batch)."""
+    def base(env):  # rows before the label named its maze called it "ant-no-walls"
+        return "antmaze-u" if env == "ant-no-walls" else env.removesuffix("-no-walls")
+
+    def key(r):
+        return (r["device_kind"], r.get("git_sha"), base(r["env"]), r.get("integrator"),
+                r.get("physics", "mjx.step"), r["batch"])
+
+    env_rows = [r for r in rows if r["name"] == "env_step"]
+    open_floor = {key(r): r for r in env_rows if base(r["env"]) != r["env"]}
+    pairs = [(r, open_floor[key(r)]) for r in env_rows
+             if base(r["env"]) == r["env"] and key(r) in open_floor]
+    if not pairs:
+        return
+    out.extend(["Walls cost (issue 2's target: at most 1.3x): env steps/s without walls over "
+                "with them, both measured at the same commit on the same card:", "",
+                "| card | env | integrator | physics | max_geom_pairs_read | batch | "
+                "steps_per_s_walls | steps_per_s_no_walls | walls_cost | commit |",
+                "|---|---|---|---|---|---|---|---|---|---|"])
+    for w, o in pairs:
+        out.append(f"| {w['device_kind']} | {w['env']} | {w.get('integrator')} | "
+                   f"{w.get('physics', 'mjx.step')} | {w.get('max_geom_pairs_read', '-')} | "
+                   f"{w['batch']} | {w['steps_per_s']} | {o['steps_per_s']} | "
+                   f"{o['steps_per_s'] / w['steps_per_s']:.2f}x | {w.get('git_sha', '')} |")
+    out.append("")
 
 
 def sweep_table(summary: str, sweep_dir: str) -> str:
