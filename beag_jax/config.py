@@ -50,6 +50,11 @@ class TrainConfig:
     """MuJoCo integrator of the Ant and Reacher models; None = the environment's own (RK4,
     as released). 'Euler' is the faster option (tests/test_envs.py: the ant's gait stays
     close to RK4's); 'implicitfast' is also allowed."""
+    physics: str = "mjx"
+    """Physics backend of the MuJoCo envs: 'mjx' (any device) or 'mujoco' (C MuJoCo, the
+    released simulator, through a JAX callback inside the compiled loop: on CPU about 15x
+    faster than MJX for the ant maze; on a GPU each env step would be a host round trip).
+    point-maze-u has its own jnp physics and takes 'mjx' only."""
     tau_t: int = 200
     """A waypoint not reached within tau_t steps is a failure (paper: 200; released: 100)."""
     tau_n: int = 3
@@ -121,6 +126,30 @@ class TrainConfig:
         return max(1, -(-(self.total_env_steps - self.warmup_steps(env))
                         // self.steps_per_epoch(env)))
 
+    def env_kwargs(self) -> dict:
+        """The constructor overrides `envs.make(self.env, ...)` gets, checked first."""
+        from envs.base import INTEGRATORS
+        from envs.physics import PHYSICS
+
+        if self.integrator is not None and self.integrator not in INTEGRATORS:
+            raise ValueError(f"integrator={self.integrator!r}; allowed: None (the env's own), "
+                             f"{', '.join(INTEGRATORS)}")
+        if self.physics not in PHYSICS:
+            raise ValueError(f"physics={self.physics!r}; allowed: {', '.join(PHYSICS)}")
+        kw = {"goal_setting": self.goal_setting}
+        if self.episode_length is not None:
+            kw["max_episode_steps"] = self.episode_length
+        if self.env == "point-maze-u":
+            if self.integrator is not None or self.physics != "mjx":
+                raise ValueError("integrator, physics: point-maze-u is not a MuJoCo model; "
+                                 "leave them at None and 'mjx'")
+            return kw
+        if self.integrator is not None:
+            kw["integrator"] = self.integrator
+        if self.physics != "mjx":
+            kw["physics"] = self.physics
+        return kw
+
     def validate(self, env) -> None:
         import envs as envs_registry
 
@@ -128,14 +157,7 @@ class TrainConfig:
             raise ValueError(
                 f"env={self.env!r}; allowed: {', '.join(envs_registry.list_envs())}"
             )
-        if self.integrator is not None:
-            from envs.base import INTEGRATORS
-
-            if self.integrator not in INTEGRATORS:
-                raise ValueError(f"integrator={self.integrator!r}; allowed: None (the env's "
-                                 f"own), {', '.join(INTEGRATORS)}")
-            if self.env == "point-maze-u":
-                raise ValueError("integrator: point-maze-u is not a MuJoCo model; leave it None")
+        self.env_kwargs()
         if self.goal_setting not in ("fixed", "random"):
             raise ValueError(f"goal_setting={self.goal_setting!r}; allowed: fixed, random")
         for name in ("num_envs", "total_env_steps", "episodes_per_epoch", "eval_episodes",

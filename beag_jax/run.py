@@ -28,12 +28,7 @@ from beag_jax.train import TRACED_FIELDS, TrainState, default_hparams, make_trai
 
 
 def make_env(cfg: TrainConfig):
-    kw = {"goal_setting": cfg.goal_setting}
-    if cfg.episode_length is not None:
-        kw["max_episode_steps"] = cfg.episode_length
-    if cfg.integrator is not None:
-        kw["integrator"] = cfg.integrator
-    return envs.make(cfg.env, **kw)
+    return envs.make(cfg.env, **cfg.env_kwargs())
 
 
 def seed_keys(base_seed: int, seeds: list[int]) -> jax.Array:

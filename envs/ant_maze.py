@@ -26,9 +26,8 @@ import mujoco
 import numpy as np
 from mujoco import mjx
 
-from envs.base import GoalEnv
 from envs.layouts import LAYOUTS, Layout
-from envs.physics import make_physics_step
+from envs.physics import MujocoGoalEnv
 
 # Leg geometry (rllab ant.xml): per leg the hip offset direction, hip/ankle joint axes, ranges.
 _LEGS = (
@@ -126,7 +125,7 @@ ANT_MAZES = {
 }
 
 
-class AntMaze(GoalEnv):
+class AntMaze(MujocoGoalEnv):
     """The ant in one of `envs.layouts.LAYOUTS`, stepped by MJX."""
 
     def __init__(
@@ -142,9 +141,12 @@ class AntMaze(GoalEnv):
         exact_start: bool = False,
         walls: bool = True,
         name: str | None = None,
+        physics: str = "mjx",
     ):
         """`walls=False` keeps the layout's goal box, start and goals but builds no wall geoms:
-        the same ant on an open floor, the baseline of "walls cost at most 1.3x"."""
+        the same ant on an open floor, the baseline of "walls cost at most 1.3x".
+        `physics`: 'mjx' or 'mujoco' (C MuJoCo through a callback, faster on CPU:
+        envs/mujoco_c.py)."""
         self._check_goal_setting(goal_setting)
         if layout not in LAYOUTS:
             raise ValueError(f"layout={layout!r}; allowed: {sorted(LAYOUTS)}")
@@ -163,7 +165,6 @@ class AntMaze(GoalEnv):
         if not np.all(self.layout.free_space(self.eval_goals)):
             raise ValueError(f"eval_goals={goals} include a point inside a wall of {layout!r}")
         self.max_episode_steps = int(max_episode_steps)
-        self.frame_skip = int(frame_skip)
         self.goal_size = 2
         self.goal_low = np.asarray(self.layout.goal_low, np.float32)
         self.goal_high = np.asarray(self.layout.goal_high, np.float32)
@@ -172,15 +173,15 @@ class AntMaze(GoalEnv):
         self.reset_noise = reset_noise
         self.exact_start = exact_start  # Bottleneck writes the start xy after the noise
         wall_friction = "2 0.1 0.002" if layout == "bottleneck" else "1 0.5 0.5"
-        self.xml = ant_maze_xml(
-            self.layout.walls_array,
-            max_geom_pairs=max_geom_pairs,
-            integrator=integrator,
-            wall_friction=wall_friction,
-        )
-        self.mj_model = mujoco.MjModel.from_xml_string(self.xml)
-        self.mjx_model = mjx.put_model(self.mj_model)
-        self.physics_step = make_physics_step(self.mj_model, self.mjx_model)
+        def xml(**solver):
+            return ant_maze_xml(self.layout.walls_array, max_geom_pairs=max_geom_pairs,
+                                integrator=integrator, wall_friction=wall_friction, **solver)
+
+        # C MuJoCo stops at its tolerance, so it keeps the released (default) solver budget at
+        # no measurable cost; with MJX's 4 iterations and a cold start each env step the torso
+        # drifts 0.1 from a warm-started mj_step loop in 10 steps, with 100 it stays within 2e-7.
+        self._init_physics(xml(), frame_skip, physics,
+                           c_xml=xml(solver_iterations=100, ls_iterations=50))
 
     @property
     def observation_size(self) -> int:
@@ -193,10 +194,6 @@ class AntMaze(GoalEnv):
     @property
     def action_max(self) -> float:
         return 30.0
-
-    @property
-    def backend(self) -> str:
-        return "mjx"
 
     def collision_summary(self) -> dict:
         """What MJX will compute each substep: admitted pairs and contacts actually allocated."""
@@ -227,13 +224,11 @@ class AntMaze(GoalEnv):
         if self.exact_start:
             qpos = qpos.at[:2].set(jnp.asarray(self.layout.start))
         qvel = self.reset_noise * jax.random.normal(key_v, (m.nv,))
-        data = mjx.make_data(m).replace(qpos=qpos, qvel=qvel)
-        # No mjx.forward here: see GoalEnv.reset (the step starts with one).
+        data = self._initial_data(qpos, qvel)
         return self._new_state(data, self._obs(data), jnp.asarray(goal, jnp.float32))
 
     def step(self, state, action):
-        data = state.pipeline_state.replace(ctrl=jnp.clip(action, -30.0, 30.0))
-        data = jax.lax.fori_loop(0, self.frame_skip, lambda _, d: self.physics_step(d), data)
+        data = self._advance(state.pipeline_state, jnp.clip(action, -30.0, 30.0))
         return self._finish_step(state, data, self._obs(data))
 
 

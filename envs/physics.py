@@ -29,6 +29,8 @@ import mujoco
 import numpy as np
 from mujoco import mjx
 
+from envs.base import GoalEnv
+
 # Butcher tableau of classic RK4. Stage i is evaluated at the start state advanced by
 # A[i] times stage i-1's slopes, at time t0 + C[i] dt; the step sums the slopes with weights B.
 _A = np.array([0.0, 0.5, 0.5, 1.0])
@@ -119,3 +121,53 @@ def _quat_integrate(q: jax.Array, omega: jax.Array, dt: float) -> jax.Array:
     ])
     norm = jnp.linalg.norm(out)
     return out / (norm + 1e-6 * (norm == 0.0))
+
+
+PHYSICS = ("mjx", "mujoco")
+"""Physics backends of the MuJoCo environments: MJX (default; any device) and C MuJoCo through
+a JAX callback (`envs/mujoco_c.py`; faster on CPU)."""
+
+
+class MujocoGoalEnv(GoalEnv):
+    """A GoalEnv whose robot is one MuJoCo model, stepped by the chosen backend."""
+
+    frame_skip: int
+    physics: str
+
+    def _init_physics(self, xml: str, frame_skip: int, physics: str,
+                      c_xml: str | None = None) -> None:
+        """c_xml: the model C MuJoCo steps, if not `xml` (the ant's MJX XML caps the solver at
+        4 iterations; C MuJoCo gets the released default budget)."""
+        if physics not in PHYSICS:
+            raise ValueError(f"physics={physics!r}; allowed: {', '.join(PHYSICS)}")
+        self.xml, self.frame_skip, self.physics = xml, int(frame_skip), physics
+        self.mj_model = mujoco.MjModel.from_xml_string(xml)
+        self.mjx_model = mjx.put_model(self.mj_model)
+        self.physics_step = make_physics_step(self.mj_model, self.mjx_model)
+        self._c_step = None
+        if physics == "mujoco":
+            from envs.mujoco_c import make_c_step
+
+            c_model = mujoco.MjModel.from_xml_string(c_xml or xml)
+            self._c_step = make_c_step(c_model, self.frame_skip)
+
+    @property
+    def backend(self) -> str:
+        return self.physics
+
+    def _initial_data(self, qpos: jax.Array, qvel: jax.Array):
+        """The pipeline state at a reset: mjx.Data for MJX, (qpos, qvel, ctrl) for C MuJoCo.
+        No forward pass: see GoalEnv.reset_with_goal (the step starts with one)."""
+        if self._c_step is not None:
+            from envs.mujoco_c import MjState
+
+            return MjState(qpos=qpos, qvel=qvel, ctrl=jnp.zeros(self.mj_model.nu, jnp.float32))
+        return mjx.make_data(self.mjx_model).replace(qpos=qpos, qvel=qvel)
+
+    def _advance(self, data, ctrl: jax.Array):
+        """`frame_skip` substeps with `ctrl` held."""
+        if self._c_step is not None:
+            qpos, qvel = self._c_step(data.qpos, data.qvel, ctrl)
+            return data.replace(qpos=qpos, qvel=qvel, ctrl=ctrl)
+        data = data.replace(ctrl=ctrl)
+        return jax.lax.fori_loop(0, self.frame_skip, lambda _, d: self.physics_step(d), data)

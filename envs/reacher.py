@@ -16,12 +16,9 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
-import mujoco
 import numpy as np
-from mujoco import mjx
 
-from envs.base import GoalEnv
-from envs.physics import make_physics_step
+from envs.physics import MujocoGoalEnv
 
 SHOULDER = (0.0, -0.188, 0.0)
 UPPER_ARM, FOREARM, HAND = 0.4, 0.321, 0.16828
@@ -132,10 +129,10 @@ def end_effector(q: jax.Array) -> jax.Array:
     return p
 
 
-class Reacher3DWall(GoalEnv):
+class Reacher3DWall(MujocoGoalEnv):
     goal_is_obs_prefix = False
     def __init__(self, goal_setting: str = "fixed", max_episode_steps: int = 100,
-                 frame_skip: int = 2, integrator: str = "RK4"):
+                 frame_skip: int = 2, integrator: str = "RK4", physics: str = "mjx"):
         self._check_goal_setting(goal_setting)
         self._check_integrator(integrator)
         if max_episode_steps < 1 or frame_skip < 1:
@@ -146,16 +143,13 @@ class Reacher3DWall(GoalEnv):
         self.goal_setting = goal_setting
         self.eval_goals = np.asarray([GOAL], np.float32)
         self.max_episode_steps = int(max_episode_steps)
-        self.frame_skip = int(frame_skip)
         self.goal_size = 3
         self.goal_low = np.full(3, -1.0, np.float32)
         self.goal_high = np.full(3, 1.0, np.float32)
         self.reward_threshold = 0.25
         self.eval_success_threshold = 0.25
-        self.xml = REACHER_XML.replace('integrator="RK4"', f'integrator="{integrator}"')
-        self.mj_model = mujoco.MjModel.from_xml_string(self.xml)
-        self.mjx_model = mjx.put_model(self.mj_model)
-        self.physics_step = make_physics_step(self.mj_model, self.mjx_model)
+        self._init_physics(REACHER_XML.replace('integrator="RK4"', f'integrator="{integrator}"'),
+                           frame_skip, physics)
 
     @property
     def observation_size(self) -> int:
@@ -168,10 +162,6 @@ class Reacher3DWall(GoalEnv):
     @property
     def action_max(self) -> float:
         return 20.0
-
-    @property
-    def backend(self) -> str:
-        return "mjx"
 
     def achieved_goal(self, obs):
         return end_effector(obs[..., :7])
@@ -190,14 +180,12 @@ class Reacher3DWall(GoalEnv):
         m = self.mjx_model
         goal = jnp.asarray(goal, jnp.float32)
         qpos = jnp.zeros(m.nq).at[7:10].set(goal)
-        data = mjx.make_data(m).replace(qpos=qpos, qvel=jnp.zeros(m.nv))
-        # No mjx.forward here: see GoalEnv.reset (the step starts with one).
+        data = self._initial_data(qpos, jnp.zeros(m.nv))
         return self._new_state(data, self._obs(data), goal)
 
     def _obs(self, data):
         return jnp.concatenate([data.qpos[:10], data.qvel[:7]])
 
     def step(self, state, action):
-        data = state.pipeline_state.replace(ctrl=jnp.clip(action, -20.0, 20.0))
-        data = jax.lax.fori_loop(0, self.frame_skip, lambda _, d: self.physics_step(d), data)
+        data = self._advance(state.pipeline_state, jnp.clip(action, -20.0, 20.0))
         return self._finish_step(state, data, self._obs(data))

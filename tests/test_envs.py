@@ -213,6 +213,55 @@ def test_mjx_ant_agrees_with_c_mujoco_short_horizon(ant_rk4):
     np.testing.assert_allclose(ref[:, :3], ref100[:, :3], atol=0.05)
 
 
+def _c_backend_rollout(env, keys, actions):
+    """qpos per step of envs reset from `keys` (any batch shape) and stepped by `actions`
+    (steps, *batch, nu), jitted and vmapped over every batch axis."""
+    def one(k, a):
+        def body(s, a):
+            s = env.step(s, a)
+            return s, s.pipeline_state.qpos
+        return jax.lax.scan(body, env.reset(k), a)[1]
+
+    f = one
+    for _ in range(keys.ndim):
+        f = jax.vmap(f, (0, 1))
+    return np.asarray(jax.jit(f)(keys, actions))
+
+
+def test_c_mujoco_backend_is_mj_step_under_jit_and_vmap():
+    """physics='mujoco': 2 x 3 ants (two vmap levels, rows spread over the thread pool) in a
+    jitted scan end where a warm-started mj_step loop with the released solver puts them,
+    to float32 rounding, after 10 env steps; one ant stepped alone is bitwise its batch row."""
+    env = envs.make("antmaze-u", physics="mujoco")
+    assert env.backend == "mujoco"
+    keys = jax.random.split(jax.random.key(3), 6).reshape(2, 3)
+    actions = np.random.default_rng(0).uniform(-30, 30, (10, 2, 3, 8)).astype(np.float32)
+    q = _c_backend_rollout(env, keys, actions)
+    assert q.shape == (2, 3, 10, 15)
+    starts = jax.vmap(jax.vmap(env.reset))(keys).pipeline_state
+    for i, j in ((0, 0), (1, 2)):
+        ref = _c_mujoco_rollout(env.xml, np.asarray(starts.qpos[i, j]),
+                                np.asarray(starts.qvel[i, j]), actions[:, i, j], 5,
+                                iterations=100)
+        np.testing.assert_allclose(q[i, j], ref, atol=2e-5)
+    alone = _c_backend_rollout(env, keys[1, 2][None], actions[:, 1, 2][:, None])
+    np.testing.assert_array_equal(alone[0], q[1, 2])
+
+
+def test_c_mujoco_backend_reacher_agrees_with_mjx():
+    """No contacts and the released solver settings in both: the arm's two backends agree."""
+    mjx_env, c_env = envs.make("reacher3d-wall"), envs.make("reacher3d-wall", physics="mujoco")
+    keys = jax.random.split(jax.random.key(0), 4)
+    actions = np.random.default_rng(1).uniform(-20, 20, (10, 4, 7)).astype(np.float32)
+    np.testing.assert_allclose(_c_backend_rollout(c_env, keys, actions),
+                               _c_backend_rollout(mjx_env, keys, actions), atol=1e-4)
+
+
+def test_physics_backend_names_are_checked():
+    with pytest.raises(ValueError, match="physics='bullet'; allowed: mjx, mujoco"):
+        envs.make("antmaze-u", physics="bullet")
+
+
 def test_ant_torso_never_enters_a_wall(ant_rk4, key):
     env, reset, roll = ant_rk4
     s = reset(jax.random.split(key, ANTS))

@@ -173,6 +173,8 @@ def test_evaluation_does_not_change_training_state(compiled):
     ({"warmup_envs": 15}, "warmup_envs"),
     ({"failure_rule": "per_step"}, "failure_rule"),
     ({"integrator": "Euler"}, "integrator"),  # point-maze-u has no MuJoCo model
+    ({"physics": "bullet"}, "physics"),
+    ({"physics": "mujoco"}, "physics"),  # nor here
 ])
 def test_bad_configs_are_refused_before_compiling(kw, field):
     cfg = tiny(**kw)
@@ -188,6 +190,7 @@ def test_integrator_reaches_the_mujoco_model():
         assert make_env(cfg).mj_model.opt.integrator == mujoco.mjtIntegrator.mjINT_EULER
         assert make_env(dataclasses.replace(cfg, integrator=None)).mj_model.opt.integrator == (
             mujoco.mjtIntegrator.mjINT_RK4)
+        assert make_env(dataclasses.replace(cfg, physics="mujoco")).backend == "mujoco"
 
 
 def test_config_json_round_trip_and_older_runs():
@@ -597,29 +600,36 @@ def test_failure_rules_agree_with_one_env():
             np.testing.assert_array_equal(a, b)
 
 
-def test_antmaze_smoke_epoch_on_mjx():
-    """A short AntMaze-U run through the whole loop on the MJX ant (Euler: the same model and
-    contacts; a 16-ant rollout compiles in 9.9 s against RK4's 25.1 s on this project's CPU):
-    the paper's 36-node grid, every stored position outside the walls, the env-step count,
-    finite losses, metrics in range."""
+@pytest.mark.parametrize("physics", ["mjx", "mujoco"])
+def test_antmaze_smoke_epoch(physics):
+    """A short AntMaze-U run of 2 seeds through the whole loop on the MJX ant (Euler: the same
+    model and contacts; a 16-ant rollout compiles in 9.9 s against RK4's 25.1 s on this
+    project's CPU) and on C MuJoCo (RK4, the callback inside the compiled loop): the paper's
+    36-node grid, every stored position outside the walls, the env-step count, finite losses,
+    metrics in range."""
     from beag_jax.run import make_env
 
     paper = get_preset("paper", "antmaze-u", envs.make("antmaze-u"))
     cfg = dataclasses.replace(
-        paper, integrator="Euler", num_envs=2, episode_length=30, tau_t=10, batch_size=32,
+        paper, integrator="Euler" if physics == "mjx" else None, physics=physics, num_envs=2,
+        episode_length=30, tau_t=10, batch_size=32,
         warmup_episodes=2, episodes_per_epoch=2, eval_episodes=2, total_env_steps=2 * 30 * 3,
         weight_refresh_steps=15, agent=TINY_AGENT,
         graph=dataclasses.replace(paper.graph, max_nodes=64),
         buffer=BufferConfig(capacity_episodes=8, her_max_offset=20))
     env = make_env(cfg)
+    assert env.backend == physics
     tr = make_train(cfg, env)
-    state = jax.jit(jax.vmap(tr.init))(seed_keys(0, [0]))
-    assert int(state.graph.num_nodes[0]) == 36  # Section 4: 36 initial nodes for U
+    state = jax.jit(jax.vmap(tr.init))(seed_keys(0, [0, 1]))
+    assert np.all(np.asarray(state.graph.num_nodes) == 36)  # Section 4: 36 nodes for U
     state, m = jax.jit(jax.vmap(tr.epoch))(state)
-    assert int(m["train/env_steps"][0]) == 2 * 30 + 2 * 30  # warm-up + one epoch
+    np.testing.assert_array_equal(m["train/env_steps"], 2 * 30 + 2 * 30)  # warm-up + epoch
     for name in ("critic/loss_q1", "actor/loss", "eval/final_dist"):
-        assert np.isfinite(float(m[name][0])), name
-    assert 0.0 <= float(m["eval/success"][0]) <= 1.0
-    assert float(m["train/nonfinite"][0]) == 0.0
-    stored = np.asarray(state.buffer.achieved[0, :4]).reshape(-1, 2)  # the 4 finished episodes
+        assert np.all(np.isfinite(np.asarray(m[name]))), name
+    assert np.all((np.asarray(m["eval/success"]) >= 0) & (np.asarray(m["eval/success"]) <= 1))
+    np.testing.assert_array_equal(m["train/nonfinite"], 0.0)
+    stored = np.asarray(state.buffer.achieved[:, :4]).reshape(-1, 2)  # 4 finished episodes
     assert np.all(env.free_space(stored)) and np.abs(stored).max() > 0.0
+    # The seeds explored differently (the callback kept each row's own state).
+    assert not np.allclose(np.asarray(state.buffer.achieved[0, :4]),
+                           np.asarray(state.buffer.achieved[1, :4]))
