@@ -65,6 +65,8 @@ def main():
     ap.add_argument("--c-rollout", action="store_true", help="also C MuJoCo, one thread")
     ap.add_argument("--mjx-step", action="store_true",
                     help="step with mjx.step instead of envs.physics (its RK4 unrolled): the A/B")
+    ap.add_argument("--physics", default="mjx", choices=["mjx", "mujoco"],
+                    help="the MuJoCo envs' backend (mujoco: C MuJoCo through a JAX callback)")
     ap.add_argument("--max-geom-pairs", type=int, default=None,
                     help="AntMaze's wall pairs kept per geom-type pair (default: the env's 8)")
     ap.add_argument("--out", default=None)
@@ -72,6 +74,8 @@ def main():
     rows = []
     for name in a.envs:
         kw = {"integrator": a.integrator} if name.startswith("antmaze") else {}
+        if a.physics != "mjx" and name != "point-maze-u":
+            kw["physics"] = a.physics
         if a.max_geom_pairs is not None and name.startswith("antmaze"):
             kw["max_geom_pairs"] = a.max_geom_pairs
         env = envs.make(name, **kw)
@@ -89,17 +93,26 @@ def main():
                 extra = {}
                 if hasattr(e, "collision_summary"):
                     extra = e.collision_summary()
-                extra["physics"] = "mjx.step" if a.mjx_step else "envs.physics"
+                if a.physics == "mujoco":
+                    extra.update(physics="C mujoco (callback)", threads=os.cpu_count())
+                else:
+                    extra["physics"] = "mjx.step" if a.mjx_step else "envs.physics"
                 rows.append(row("env_step", env=label, batch=b, steps=a.steps,
                                 integrator=a.integrator if label != "reacher3d-wall" else "RK4",
                                 jit_s=round(compile_s, 2), run_s=round(run_s, 4),
                                 steps_per_s=round(sps, 1), **extra))
                 emit(rows[-1:], a.out)
             if a.c_rollout and hasattr(e, "xml"):
-                c_sps = bench_c_rollout(e.xml, 16, a.steps, getattr(e, "frame_skip", 5),
+                # The model the env steps: the C backend's (released solver budget) or MJX's.
+                xml = e.c_xml if a.physics == "mujoco" else e.xml
+                c_sps = bench_c_rollout(xml, 16, a.steps, getattr(e, "frame_skip", 5),
                                         e.action_size)
+                import mujoco
+
                 rows.append(row("env_step_c_mujoco_rollout", env=label, batch=16,
                                 integrator=rows[-1]["integrator"],  # the same model's XML
+                                solver_iterations=int(
+                                    mujoco.MjModel.from_xml_string(xml).opt.iterations),
                                 threads=1, steps_per_s=round(c_sps, 1)))
                 emit(rows[-1:], a.out)
 

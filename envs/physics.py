@@ -141,6 +141,7 @@ class MujocoGoalEnv(GoalEnv):
         if physics not in PHYSICS:
             raise ValueError(f"physics={physics!r}; allowed: {', '.join(PHYSICS)}")
         self.xml, self.frame_skip, self.physics = xml, int(frame_skip), physics
+        self.c_xml = c_xml or xml
         self.mj_model = mujoco.MjModel.from_xml_string(xml)
         self.mjx_model = mjx.put_model(self.mj_model)
         self.physics_step = make_physics_step(self.mj_model, self.mjx_model)
@@ -148,7 +149,7 @@ class MujocoGoalEnv(GoalEnv):
         if physics == "mujoco":
             from envs.mujoco_c import make_c_step
 
-            c_model = mujoco.MjModel.from_xml_string(c_xml or xml)
+            c_model = mujoco.MjModel.from_xml_string(self.c_xml)
             self._c_step = make_c_step(c_model, self.frame_skip)
 
     @property

@@ -140,6 +140,7 @@ def benchmark_tables() -> list[str]:
           ["env", "integrator", "physics", "max_geom_pairs_read", "batch"],
           ["contacts_allocated", "steps_per_s", "jit_s"])
     walls_cost_table(rows, out)
+    c_rollout_ratio_table(rows, out)
     table("C MuJoCo `rollout`, one thread, same model:", "env_step_c_mujoco_rollout",
           ["env", "integrator", "batch"], ["steps_per_s"])
     table("Learner update (batch 1024, 3x256 nets; matmul_tflops_f32 is a 4096^3 matmul timed "
@@ -212,6 +213,29 @@ def walls_cost_table(rows: list[dict], out: list[str]) -> None:
                    f"{w.get('physics', 'mjx.step')} | {w.get('max_geom_pairs_read', '-')} | "
                    f"{w['batch']} | {w['steps_per_s']} | {o['steps_per_s']} | "
                    f"{o['steps_per_s'] / w['steps_per_s']:.2f}x | {w.get('git_sha', '')} |")
+    out.append("")
+
+
+def c_rollout_ratio_table(rows: list[dict], out: list[str]) -> None:
+    """Issue 2's CPU target: the env (jitted, vmapped, both cores) at least as fast as C
+    MuJoCo's `mujoco.rollout` on one core on the same model, both from one benchmark run."""
+    ref = {(r["device_kind"], r.get("git_sha"), r["env"], r.get("integrator")): r
+           for r in rows if r["name"] == "env_step_c_mujoco_rollout"}
+    pairs = [(r, ref[k]) for r in rows if r["name"] == "env_step"
+             and (k := (r["device_kind"], r.get("git_sha"), r["env"], r.get("integrator"))) in ref
+             and r["batch"] >= 16]
+    if not pairs:
+        return
+    out.extend(["The env against C MuJoCo's `mujoco.rollout` on one thread, same model, same "
+                "run (issue 2's CPU target: at least 1x):", "",
+                "| card | env | integrator | physics | batch | steps_per_s | "
+                "c_rollout_1_thread_steps_per_s | env_over_c_rollout | commit |",
+                "|---|---|---|---|---|---|---|---|---|"])
+    for r, c in pairs:
+        out.append(f"| {r['device_kind']} | {r['env']} | {r.get('integrator')} | "
+                   f"{r.get('physics', 'mjx.step')} | {r['batch']} | {r['steps_per_s']} | "
+                   f"{c['steps_per_s']} | {r['steps_per_s'] / c['steps_per_s']:.2f}x | "
+                   f"{r.get('git_sha', '')} |")
     out.append("")
 
 
