@@ -61,6 +61,8 @@ def main():
     ap.add_argument("--batch", type=int, default=1024)
     ap.add_argument("--ablate", action="store_true", help="also learner-off and physics-only")
     ap.add_argument("--integrator", default=None, help="TrainConfig.integrator (None: RK4)")
+    ap.add_argument("--physics", default="mjx", choices=["mjx", "mujoco"],
+                    help="TrainConfig.physics (mujoco: C MuJoCo through a callback)")
     ap.add_argument("--out", default=None)
     a = ap.parse_args()
     env = envs.make(a.env)
@@ -71,7 +73,7 @@ def main():
         episode_length=a.episode_length, tau_t=min(base.tau_t, t_len - 1),
         updates_per_env_step=a.updates_per_env_step, batch_size=a.batch,
         buffer=dataclasses.replace(base.buffer, capacity_episodes=max(4 * a.num_envs, 64)),
-        integrator=a.integrator,
+        integrator=a.integrator, physics=a.physics,
     )
     env = make_env(cfg)
     rows = []
@@ -79,7 +81,7 @@ def main():
         comp, run, steps, eval_comp, eval_run = epoch_time(cfg, env, s, with_eval=True)
         total = steps * s
         fields = dict(env=a.env, preset=a.preset, seeds=s, num_envs=a.num_envs,
-                      integrator=a.integrator or "env default",
+                      integrator=a.integrator or "env default", physics=a.physics,
                       updates_per_env_step=a.updates_per_env_step, batch=a.batch,
                       env_steps_timed=total, jit_s=round(comp, 2), run_s=round(run, 3),
                       env_steps_per_s=round(total / run, 1), peak_bytes=peak_bytes(),

@@ -111,13 +111,15 @@ def benchmark_tables() -> list[str]:
     out = ["### Speed (from `benchmarks/rows*.jsonl`)", ""]
 
     # Rows written before a column existed ran what that column's default names.
-    defaults = {"schedule": "traced", "dtype": "float32", "kernels_per_update": "-",
+    defaults_all = {"schedule": "traced", "dtype": "float32", "kernels_per_update": "-",
                 "share_eval": "-", "max_degree": 24, "dense_slots": "all",
                 "physics": "mjx.step", "max_geom_pairs_read": "-", "contacts_allocated": "-"}
 
-    def table(title, name, keys, values, per_commit=False):
+    def table(title, name, keys, values, per_commit=False, missing=None):
         """One row per configuration `keys` (and commit, if `per_commit`: a before/after
-        record): a re-measured one replaces its older row (the files are in time order)."""
+        record): a re-measured one replaces its older row (the files are in time order).
+        `missing`: this table's own defaults for columns its older rows lack."""
+        defaults = {**defaults_all, **(missing or {})}
         latest = {}
         for r in rows:
             if r["name"] == name:
@@ -178,9 +180,9 @@ def benchmark_tables() -> list[str]:
           ["trace_init_shapes_s", "init_lower_s", "init_compile_s", "epoch_lower_s",
            "epoch_compile_s", "epoch_stablehlo_mchars"], per_commit=True)
     table("Training epoch end to end:", "train_epoch",
-          ["env", "seeds", "num_envs", "updates_per_env_step"],
+          ["env", "physics", "seeds", "num_envs", "updates_per_env_step"],
           ["env_steps_per_s", "jit_s", "share_learner", "share_physics", "share_eval",
-           "share_planner_and_rest"])
+           "share_planner_and_rest"], missing={"physics": "mjx"})
     table("Seed sweep over devices and processes (one machine; `bench_scaling.py`):",
           "sweep_scaling", ["env", "seeds", "processes", "devices_per_process"],
           ["env_steps_per_s", "startup_s", "barrier_and_merge_s", "wall_s"])
