@@ -126,7 +126,7 @@ ANT_MAZES = {
 
 
 class AntMaze(MujocoGoalEnv):
-    """The ant in one of `envs.layouts.LAYOUTS`, stepped by MJX."""
+    """The ant in one of `envs.layouts.LAYOUTS`, stepped by MJX or C MuJoCo (`physics`)."""
 
     def __init__(
         self,
