@@ -180,7 +180,7 @@ def benchmark_tables() -> list[str]:
           ["trace_init_shapes_s", "init_lower_s", "init_compile_s", "epoch_lower_s",
            "epoch_compile_s", "epoch_stablehlo_mchars"], per_commit=True)
     table("Training epoch end to end:", "train_epoch",
-          ["env", "physics", "seeds", "num_envs", "updates_per_env_step"],
+          ["env", "physics", "seeds", "num_envs", "updates_per_env_step", "batch"],
           ["env_steps_per_s", "jit_s", "share_learner", "share_physics", "share_eval",
            "share_planner_and_rest"], missing={"physics": "mjx"})
     table("Seed sweep over devices and processes (one machine; `bench_scaling.py`):",
