@@ -71,8 +71,8 @@ def summarize(run_dir: str) -> str:
         f"failures counted {cfg.get('failure_rule', 'per_env')}, "
         f"network compute dtype "
         f"{cfg['agent']['networks'].get('compute_dtype', 'float32')}, "
-        f"physics {cfg.get('physics', 'mjx')}, "
-        f"replay capacity {cfg['buffer']['capacity_episodes']:,} episodes",
+        + ("" if cfg["env"] == "point-maze-u" else f"physics {cfg.get('physics', 'mjx')}, ")
+        + f"replay capacity {cfg['buffer']['capacity_episodes']:,} episodes",
         f"- final evaluation success (final distance <= env rule): {succ.mean():.2f} +- "
         f"{succ.std():.2f}; strict (within delta_r): {strict.mean():.2f}; best per seed: "
         + ", ".join(f"{best[s]:.1f}" for s in meta["seeds"]),
