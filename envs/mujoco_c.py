@@ -12,8 +12,10 @@ meant for CPU runs.
 
 Between env steps only (qpos, qvel) are kept, in float32 like the MJX state, and each env step
 starts its constraint solver cold (a zero warm start: deterministic whichever thread takes a
-row; the solver converges to its tolerance either way). tests/test_envs.py checks it against
-the MJX step.
+row; the solver converges to its tolerance either way). tests/test_envs.py checks the ant
+against a warm-started `mj_step` loop and the reacher against MJX. Measured on this project's
+CPU (2 cores, 64 envs): AntMaze-U at 6,135 env steps/s, 1.58x `mujoco.rollout` on one thread,
+against MJX's 255.
 """
 
 from __future__ import annotations
