@@ -40,10 +40,20 @@ def success_curve(run_dir: str, key: str = "eval/success", out: str | None = Non
     return out
 
 
+def _plane(pos: np.ndarray) -> np.ndarray:
+    """Goal points as drawn: a 3-D goal space (the reacher) is seen from above (x, y)."""
+    return pos[:, :2]
+
+
+def _label_axes(ax, k: int) -> None:
+    ax.set_xlabel("x" if k == 2 else "x (3-D goals seen from above)", fontsize=8)
+    ax.set_ylabel("y", fontsize=8)
+
+
 def draw_graph(ax, snap: dict, walls: np.ndarray | None, title: str = ""):
     """One graph snapshot: edges, nodes (reached / untried / cut), refined nodes larger."""
     n = int(snap["num_nodes"])
-    pos, nb = snap["pos"][:n], snap["neighbors"][:n]
+    pos, nb = _plane(snap["pos"][:n]), snap["neighbors"][:n]
     if walls is not None:
         for x0, x1, y0, y1 in walls:
             ax.add_patch(mpatches.Rectangle((x0, y0), x1 - x0, y1 - y0, color="0.6"))
@@ -60,6 +70,7 @@ def draw_graph(ax, snap: dict, walls: np.ndarray | None, title: str = ""):
     ax.scatter(*pos[cut].T, s=size[cut], c="tab:red", marker="x", label="cut (V_u)", zorder=4)
     ax.set_aspect("equal")
     ax.set_title(title, fontsize=9)
+    _label_axes(ax, snap["pos"].shape[1])
 
 
 def graph_figure(run_dir: str, walls: np.ndarray | None = None, out: str | None = None):
@@ -93,9 +104,11 @@ def attempts_figure(run_dir: str, walls: np.ndarray | None = None, out: str | No
         for x0, x1, y0, y1 in walls:
             ax.add_patch(mpatches.Rectangle((x0, y0), x1 - x0, y1 - y0, color="0.6"))
     v = snap["visits"][:n]
-    sc = ax.scatter(*snap["pos"][:n].T, c=v, s=10 + 60 * v / max(v.max(), 1), cmap="viridis")
+    sc = ax.scatter(*_plane(snap["pos"][:n]).T, c=v, s=10 + 60 * v / max(v.max(), 1),
+                    cmap="viridis")
     fig.colorbar(sc, ax=ax, label="subgoal attempts")
     ax.set_aspect("equal")
+    _label_axes(ax, snap["pos"].shape[1])
     ax.set_title(f"where subgoal attempts went (epoch {int(snap['epoch'])})", fontsize=9)
     fig.tight_layout()
     out = out or os.path.join(run_dir, "attempts.png")

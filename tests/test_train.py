@@ -633,3 +633,27 @@ def test_antmaze_smoke_epoch(physics):
     # The seeds explored differently (the callback kept each row's own state).
     assert not np.allclose(np.asarray(state.buffer.achieved[0, :4]),
                            np.asarray(state.buffer.achieved[1, :4]))
+
+
+def test_plots_draw_a_3d_goal_space(tmp_path):
+    """The reacher's grid (3-D goals) is drawn from above; a 3-D snapshot once crashed the
+    end-of-run plots (a third coordinate passed as scatter's size)."""
+    from beag_jax import graph as G
+    from beag_jax.plots import plot_run
+
+    cfg = GraphConfig(max_nodes=256, delta0=0.4, max_degree=64)
+    gs = G.init_graph(cfg, np.full(3, -1.0), np.full(3, 1.0))
+    graphs = tmp_path / "graphs"
+    graphs.mkdir()
+    n = int(gs.num_nodes)
+    np.savez(graphs / "epoch_0001.npz", pos=gs.pos, neighbors=gs.neighbors,
+             cut=np.arange(256) == 0,
+             successes=(np.arange(256) == 1).astype(np.int32), interval=gs.interval,
+             num_nodes=n, visits=np.arange(256), epoch=1, env_steps=800)
+    with open(tmp_path / "metrics.jsonl", "w") as f:
+        for seed in (0, 1):
+            f.write(json.dumps({"epoch": 1, "seed": seed, "train/env_steps": 800,
+                                "eval/success": float(seed)}) + "\n")
+    outs = plot_run(str(tmp_path))
+    assert [os.path.basename(p) for p in outs] == ["success.png", "graph.png", "attempts.png"]
+    assert all(os.path.getsize(p) > 0 for p in outs)
