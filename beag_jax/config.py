@@ -52,9 +52,10 @@ class TrainConfig:
     close to RK4's); 'implicitfast' is also allowed."""
     physics: str = "mjx"
     """Physics backend of the MuJoCo envs: 'mjx' (any device) or 'mujoco' (C MuJoCo, the
-    released simulator, through a JAX callback inside the compiled loop: on CPU about 15x
-    faster than MJX for the ant maze; on a GPU each env step would be a host round trip).
-    point-maze-u has its own jnp physics and takes 'mjx' only."""
+    released simulator, through a JAX callback inside the compiled loop: on this project's
+    CPU the AntMaze-U env stepped 24x faster than on MJX at 64 envs, 6,135 against 255 env
+    steps/s, and a 1-seed training epoch 2x; on a GPU each env step would be a host round
+    trip). point-maze-u has its own jnp physics and takes 'mjx' only."""
     tau_t: int = 200
     """A waypoint not reached within tau_t steps is a failure (paper: 200; released: 100)."""
     tau_n: int = 3
