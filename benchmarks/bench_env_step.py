@@ -14,6 +14,7 @@ import time
 
 import jax
 import jax.numpy as jnp
+import mujoco
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
@@ -40,7 +41,6 @@ def bench_env(env, batch: int, steps: int):
 
 
 def bench_c_rollout(xml: str, nstate: int, steps: int, frame_skip: int, nu: int) -> float:
-    import mujoco
     from mujoco import rollout
 
     m = mujoco.MjModel.from_xml_string(xml)
@@ -94,7 +94,7 @@ def main():
                 if hasattr(e, "collision_summary"):
                     extra = e.collision_summary()
                 if a.physics == "mujoco":
-                    extra.update(physics="C mujoco (callback)", threads=os.cpu_count())
+                    extra.update(physics="C mujoco (callback)", threads=e.physics_threads)
                 else:
                     extra["physics"] = "mjx.step" if a.mjx_step else "envs.physics"
                 rows.append(row("env_step", env=label, batch=b, steps=a.steps,
@@ -107,8 +107,6 @@ def main():
                 xml = e.c_xml if a.physics == "mujoco" else e.xml
                 c_sps = bench_c_rollout(xml, 16, a.steps, getattr(e, "frame_skip", 5),
                                         e.action_size)
-                import mujoco
-
                 rows.append(row("env_step_c_mujoco_rollout", env=label, batch=16,
                                 integrator=rows[-1]["integrator"],  # the same model's XML
                                 solver_iterations=int(

@@ -85,4 +85,5 @@ def make_c_step(
         return jax.pure_callback(host_step, shapes, qpos, qvel, ctrl,
                                  vmap_method="broadcast_all")
 
+    step.nthread = nthread  # what benchmarks record
     return step

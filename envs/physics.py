@@ -156,6 +156,11 @@ class MujocoGoalEnv(GoalEnv):
     def backend(self) -> str:
         return self.physics
 
+    @property
+    def physics_threads(self) -> int | None:
+        """Threads C MuJoCo steps a batch on; None under MJX."""
+        return None if self._c_step is None else self._c_step.nthread
+
     def _initial_data(self, qpos: jax.Array, qvel: jax.Array):
         """The pipeline state at a reset: mjx.Data for MJX, (qpos, qvel, ctrl) for C MuJoCo.
         No forward pass: see GoalEnv.reset_with_goal (the step starts with one)."""
