@@ -56,6 +56,9 @@ class TrainConfig:
     CPU the AntMaze-U env stepped 24x faster than on MJX at 64 envs, 6,135 against 255 env
     steps/s, and a 1-seed training epoch 2x; on a GPU each env step would be a host round
     trip). point-maze-u has its own jnp physics and takes 'mjx' only."""
+    physics_threads: int | None = None
+    """Threads of C MuJoCo's pool under physics='mujoco'; None = every core. Give each process
+    of a multi-process sweep its share, or the pools oversubscribe the machine."""
     tau_t: int = 200
     """A waypoint not reached within tau_t steps is a failure (paper: 200; released: 100)."""
     tau_n: int = 3
@@ -130,13 +133,14 @@ class TrainConfig:
     def env_kwargs(self) -> dict:
         """The constructor overrides `envs.make(self.env, ...)` gets, checked first."""
         from envs.base import INTEGRATORS
-        from envs.physics import PHYSICS
+        from envs.physics import PHYSICS, check_physics_threads
 
         if self.integrator is not None and self.integrator not in INTEGRATORS:
             raise ValueError(f"integrator={self.integrator!r}; allowed: None (the env's own), "
                              f"{', '.join(INTEGRATORS)}")
         if self.physics not in PHYSICS:
             raise ValueError(f"physics={self.physics!r}; allowed: {', '.join(PHYSICS)}")
+        check_physics_threads(self.physics, self.physics_threads)
         kw = {"goal_setting": self.goal_setting}
         if self.episode_length is not None:
             kw["max_episode_steps"] = self.episode_length
@@ -149,6 +153,8 @@ class TrainConfig:
             kw["integrator"] = self.integrator
         if self.physics != "mjx":
             kw["physics"] = self.physics
+        if self.physics_threads is not None:
+            kw["physics_threads"] = self.physics_threads
         return kw
 
     def validate(self, env) -> None:

@@ -142,11 +142,12 @@ class AntMaze(MujocoGoalEnv):
         walls: bool = True,
         name: str | None = None,
         physics: str = "mjx",
+        physics_threads: int | None = None,
     ):
         """`walls=False` keeps the layout's goal box, start and goals but builds no wall geoms:
         the same ant on an open floor, the baseline of "walls cost at most 1.3x".
         `physics`: 'mjx' or 'mujoco' (C MuJoCo through a callback, faster on CPU:
-        envs/mujoco_c.py)."""
+        envs/mujoco_c.py); `physics_threads`: C MuJoCo's thread pool (None = every core)."""
         self._check_goal_setting(goal_setting)
         if layout not in LAYOUTS:
             raise ValueError(f"layout={layout!r}; allowed: {sorted(LAYOUTS)}")
@@ -181,7 +182,8 @@ class AntMaze(MujocoGoalEnv):
         # no measurable cost; with MJX's 4 iterations and a cold start each env step the torso
         # drifts 0.1 from a warm-started mj_step loop in 10 steps, with 100 it stays within 2e-7.
         self._init_physics(xml(), frame_skip, physics,
-                           c_xml=xml(solver_iterations=100, ls_iterations=50))
+                           c_xml=xml(solver_iterations=100, ls_iterations=50),
+                           physics_threads=physics_threads)
 
     @property
     def observation_size(self) -> int:

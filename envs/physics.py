@@ -128,6 +128,19 @@ PHYSICS = ("mjx", "mujoco")
 a JAX callback (`envs/mujoco_c.py`; faster on CPU)."""
 
 
+def check_physics_threads(physics: str, physics_threads: int | None) -> None:
+    """physics_threads sizes C MuJoCo's pool: None or >= 1, and only with physics='mujoco'."""
+    if physics_threads is None:
+        return
+    if isinstance(physics_threads, bool) or not isinstance(physics_threads, int) or (
+            physics_threads < 1):
+        raise ValueError(f"physics_threads={physics_threads!r}; must be an int >= 1 or None "
+                         "(every core)")
+    if physics != "mujoco":
+        raise ValueError(f"physics_threads={physics_threads} sizes C MuJoCo's thread pool; "
+                         f"it needs physics='mujoco', got physics={physics!r}")
+
+
 class MujocoGoalEnv(GoalEnv):
     """A GoalEnv whose robot is one MuJoCo model, stepped by the chosen backend."""
 
@@ -135,11 +148,13 @@ class MujocoGoalEnv(GoalEnv):
     physics: str
 
     def _init_physics(self, xml: str, frame_skip: int, physics: str,
-                      c_xml: str | None = None) -> None:
+                      c_xml: str | None = None, physics_threads: int | None = None) -> None:
         """c_xml: the model C MuJoCo steps, if not `xml` (the ant's MJX XML caps the solver at
-        4 iterations; C MuJoCo gets the released default budget)."""
+        4 iterations; C MuJoCo gets the released default budget). physics_threads: C MuJoCo's
+        thread pool (None = every core; give each process its share when several run)."""
         if physics not in PHYSICS:
             raise ValueError(f"physics={physics!r}; allowed: {', '.join(PHYSICS)}")
+        check_physics_threads(physics, physics_threads)
         self.xml, self.frame_skip, self.physics = xml, int(frame_skip), physics
         self.c_xml = c_xml or xml
         self.mj_model = mujoco.MjModel.from_xml_string(xml)
@@ -150,7 +165,7 @@ class MujocoGoalEnv(GoalEnv):
             from envs.mujoco_c import make_c_step
 
             c_model = mujoco.MjModel.from_xml_string(self.c_xml)
-            self._c_step = make_c_step(c_model, self.frame_skip)
+            self._c_step = make_c_step(c_model, self.frame_skip, nthread=physics_threads)
 
     @property
     def backend(self) -> str:

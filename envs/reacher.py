@@ -132,7 +132,8 @@ def end_effector(q: jax.Array) -> jax.Array:
 class Reacher3DWall(MujocoGoalEnv):
     goal_is_obs_prefix = False
     def __init__(self, goal_setting: str = "fixed", max_episode_steps: int = 100,
-                 frame_skip: int = 2, integrator: str = "RK4", physics: str = "mjx"):
+                 frame_skip: int = 2, integrator: str = "RK4", physics: str = "mjx",
+                 physics_threads: int | None = None):
         self._check_goal_setting(goal_setting)
         self._check_integrator(integrator)
         if max_episode_steps < 1 or frame_skip < 1:
@@ -149,7 +150,7 @@ class Reacher3DWall(MujocoGoalEnv):
         self.reward_threshold = 0.25
         self.eval_success_threshold = 0.25
         self._init_physics(REACHER_XML.replace('integrator="RK4"', f'integrator="{integrator}"'),
-                           frame_skip, physics)
+                           frame_skip, physics, physics_threads=physics_threads)
 
     @property
     def observation_size(self) -> int:

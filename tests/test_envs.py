@@ -260,6 +260,21 @@ def test_c_mujoco_backend_reacher_agrees_with_mjx():
 def test_physics_backend_names_are_checked():
     with pytest.raises(ValueError, match="physics='bullet'; allowed: mjx, mujoco"):
         envs.make("antmaze-u", physics="bullet")
+    with pytest.raises(ValueError, match="physics_threads=0; must be an int >= 1"):
+        envs.make("antmaze-u", physics="mujoco", physics_threads=0)
+    with pytest.raises(ValueError, match="physics_threads=2 .* needs physics='mujoco'"):
+        envs.make("reacher3d-wall", physics_threads=2)
+
+
+def test_c_mujoco_pool_size_does_not_change_the_physics():
+    """Each row's solver starts cold, so one thread and a pool give bitwise the same ants."""
+    one = envs.make("antmaze-u", physics="mujoco", physics_threads=1)
+    pool = envs.make("antmaze-u", physics="mujoco", physics_threads=3)
+    assert (one.physics_threads, pool.physics_threads) == (1, 3)
+    keys = jax.random.split(jax.random.key(5), 6)
+    actions = np.random.default_rng(2).uniform(-30, 30, (4, 6, 8)).astype(np.float32)
+    np.testing.assert_array_equal(_c_backend_rollout(one, keys, actions),
+                                  _c_backend_rollout(pool, keys, actions))
 
 
 def test_ant_torso_never_enters_a_wall(ant_rk4, key):

@@ -175,6 +175,7 @@ def test_evaluation_does_not_change_training_state(compiled):
     ({"integrator": "Euler"}, "integrator"),  # point-maze-u has no MuJoCo model
     ({"physics": "bullet"}, "physics"),
     ({"physics": "mujoco"}, "physics"),  # nor here
+    ({"physics_threads": 2}, "physics_threads"),  # C MuJoCo's pool, without C MuJoCo
 ])
 def test_bad_configs_are_refused_before_compiling(kw, field):
     cfg = tiny(**kw)
@@ -191,6 +192,8 @@ def test_integrator_reaches_the_mujoco_model():
         assert make_env(dataclasses.replace(cfg, integrator=None)).mj_model.opt.integrator == (
             mujoco.mjtIntegrator.mjINT_RK4)
         assert make_env(dataclasses.replace(cfg, physics="mujoco")).backend == "mujoco"
+        assert make_env(dataclasses.replace(cfg, physics="mujoco", physics_threads=1)
+                        ).physics_threads == 1
 
 
 def test_config_json_round_trip_and_older_runs():
