@@ -205,41 +205,41 @@ def walls_cost_table(rows: list[dict], out: list[str]) -> None:
     open_floor = {key(r): r for r in env_rows if base(r["env"]) != r["env"]}
     pairs = [(r, open_floor[key(r)]) for r in env_rows
              if base(r["env"]) == r["env"] and key(r) in open_floor]
-    if not pairs:
-        return
-    out.extend(["Walls cost (issue 2's target: at most 1.3x): env steps/s without walls over "
-                "with them, both measured at the same commit on the same card:", "",
-                "| card | env | integrator | physics | max_geom_pairs_read | batch | "
-                "steps_per_s_walls | steps_per_s_no_walls | walls_cost | commit |",
-                "|---|---|---|---|---|---|---|---|---|---|"])
-    for w, o in pairs:
-        out.append(f"| {w['device_kind']} | {w['env']} | {w.get('integrator')} | "
-                   f"{w.get('physics', 'mjx.step')} | {w.get('max_geom_pairs_read', '-')} | "
-                   f"{w['batch']} | {w['steps_per_s']} | {o['steps_per_s']} | "
-                   f"{o['steps_per_s'] / w['steps_per_s']:.2f}x | {w.get('git_sha', '')} |")
-    out.append("")
+    _pair_table(out, "Walls cost (issue 2's target: at most 1.3x): env steps/s without walls "
+                "over with them, both measured at the same commit on the same card:", pairs,
+                ["env", "integrator", "physics", "max_geom_pairs_read", "batch"],
+                ("steps_per_s_walls", "steps_per_s_no_walls", "walls_cost"), inverse=True)
 
 
 def c_rollout_ratio_table(rows: list[dict], out: list[str]) -> None:
     """Issue 2's CPU target: the env (jitted, vmapped, both cores) at least as fast as C
     MuJoCo's `mujoco.rollout` on one core on the same model, both from one benchmark run."""
-    ref = {(r["device_kind"], r.get("git_sha"), r["env"], r.get("integrator")): r
-           for r in rows if r["name"] == "env_step_c_mujoco_rollout"}
-    pairs = [(r, ref[k]) for r in rows if r["name"] == "env_step"
-             and (k := (r["device_kind"], r.get("git_sha"), r["env"], r.get("integrator"))) in ref
-             and r["batch"] >= 16]
+    def key(r):
+        return (r["device_kind"], r.get("git_sha"), r["env"], r.get("integrator"))
+
+    ref = {key(r): r for r in rows if r["name"] == "env_step_c_mujoco_rollout"}
+    pairs = [(r, ref[key(r)]) for r in rows
+             if r["name"] == "env_step" and key(r) in ref and r["batch"] >= 16]
+    _pair_table(out, "The env against C MuJoCo's `mujoco.rollout` on one thread, same model, "
+                "same run (issue 2's CPU target: at least 1x):", pairs,
+                ["env", "integrator", "physics", "batch"],
+                ("steps_per_s", "c_rollout_1_thread_steps_per_s", "env_over_c_rollout"))
+
+
+def _pair_table(out: list[str], title: str, pairs: list[tuple[dict, dict]], cols: list[str],
+                names: tuple[str, str, str], inverse: bool = False) -> None:
+    """One line per (row, reference row) pair: the row's `cols`, both rows' steps_per_s and
+    their ratio (row over reference; reference over row if `inverse`), named by `names`."""
     if not pairs:
         return
-    out.extend(["The env against C MuJoCo's `mujoco.rollout` on one thread, same model, same "
-                "run (issue 2's CPU target: at least 1x):", "",
-                "| card | env | integrator | physics | batch | steps_per_s | "
-                "c_rollout_1_thread_steps_per_s | env_over_c_rollout | commit |",
-                "|---|---|---|---|---|---|---|---|---|"])
-    for r, c in pairs:
-        out.append(f"| {r['device_kind']} | {r['env']} | {r.get('integrator')} | "
-                   f"{r.get('physics', 'mjx.step')} | {r['batch']} | {r['steps_per_s']} | "
-                   f"{c['steps_per_s']} | {r['steps_per_s'] / c['steps_per_s']:.2f}x | "
-                   f"{r.get('git_sha', '')} |")
+    defaults = {"physics": "mjx.step", "max_geom_pairs_read": "-"}
+    heads = ["card", *cols, *names, "commit"]
+    out.extend([title, "", "| " + " | ".join(heads) + " |", "|" + "---|" * len(heads)])
+    for r, ref in pairs:
+        a, b = r["steps_per_s"], ref["steps_per_s"]
+        cells = [r["device_kind"], *(r.get(c, defaults.get(c, "")) for c in cols), a, b,
+                 f"{(b / a if inverse else a / b):.2f}x", r.get("git_sha", "")]
+        out.append("| " + " | ".join(str(c) for c in cells) + " |")
     out.append("")
 
 
