@@ -5,10 +5,6 @@
 # the ant without walls (issue 2's sweep and walls ratio), the same at 4096 through mjx.step
 # (the rolled RK4's A/B), planner and learner rows, then Reacher3D-wall and the other mazes.
 source benchmarks/gpu_setup.sh
-env_row() {  # seconds, then bench_env_step arguments
-  local t=$1; shift
-  timeout "$t" python3 benchmarks/bench_env_step.py --steps 10 --out $R "$@" 2>&1 | grep '^{' | cut -c 230-420
-}
 env_row 55 --envs antmaze-u --batches 4096 --plain
 env_row 75 --envs antmaze-u --batches 1 1024 16384
 env_row 60 --envs antmaze-u --batches 4096 --mjx-step

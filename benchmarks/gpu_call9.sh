@@ -4,10 +4,6 @@
 # the ant without walls (the walls ratio) and Reacher3D-wall, AntMaze-U at 16384 envs, then
 # the other mazes at 4096.
 source benchmarks/gpu_setup.sh
-env_row() {  # seconds, then bench_env_step arguments
-  local t=$1; shift
-  timeout "$t" python3 benchmarks/bench_env_step.py --steps 10 --out $R "$@" 2>&1 | grep '^{' | cut -c 230-420
-}
 env_row 80 --envs antmaze-u --batches 4096 --plain
 env_row 55 --envs reacher3d-wall --batches 4096
 env_row 75 --envs antmaze-u --batches 16384

@@ -9,6 +9,12 @@ export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1 BEAG_GIT_SHA=$(cat .sha 2>/d
 R=$OUT/rows.jsonl
 nvidia-smi --query-gpu=name,memory.total --format=csv,noheader | tee $OUT/gpu.txt
 
+# One bench_env_step call under a timeout: seconds, then its arguments.
+env_row() {  # seconds, then bench_env_step arguments
+  local t=$1; shift
+  timeout "$t" python3 benchmarks/bench_env_step.py --steps 10 --out $R "$@" 2>&1 | grep '^{' | cut -c 230-420
+}
+
 # Planner rows at 1024 nodes (1 and 4 sweeps per convergence test) and learner rows as training
 # runs them (run_updates) and as plain traced steps: 115 s of timeouts.
 planner_and_learner_rows() {
