@@ -243,6 +243,8 @@ def _train_seeds(cfg: TrainConfig, run_dir: str, seed_list: list[int],
                  resume: bool, max_epochs: int | None, checkpoint_every: int, graph_every: int,
                  progress: bool, on_epoch, time_budget_s: float | None,
                  save_checkpoints: bool, make_distance_fn=None) -> RunResult:
+    # The commit that runs is the one checked out now: a run can outlast several commits.
+    sha = code_version()
     env = make_env(cfg)
     # validates the config before anything is traced
     trainer = make_train(cfg, env, make_distance_fn)
@@ -331,7 +333,7 @@ def _train_seeds(cfg: TrainConfig, run_dir: str, seed_list: list[int],
     result = RunResult(run_dir, writer.rows, epochs_done, stopped, time.time() - t0, compile_s)
     info = {"device": jax.devices()[0].device_kind, "platform": jax.devices()[0].platform,
             "num_devices": jax.local_device_count(), "jax": jax.__version__,
-            "git_sha": code_version(),
+            "git_sha": sha,
             "cpu_count": os.cpu_count(),
             "wall_s": round(result.wall_s, 1), "first_epoch_s_incl_compile": round(compile_s, 1),
             "init_s_incl_compile_and_warmup": round(init_s, 1), "epoch_s": epoch_s,

@@ -258,6 +258,19 @@ def test_resume_gives_the_same_metrics_as_an_uninterrupted_run(tmp_path):
     assert len(list((d / "graphs").glob("epoch_*.npz"))) == full.epochs_done + 1
 
 
+def test_run_info_names_the_commit_the_run_started_from(tmp_path, monkeypatch):
+    """A long run outlives commits made meanwhile: run_info keeps the one it started from."""
+    monkeypatch.setenv("BEAG_GIT_SHA", "started-here")
+
+    def commit_meanwhile(epoch, rows):
+        monkeypatch.setenv("BEAG_GIT_SHA", "committed-later")
+
+    train_run(tiny(), str(tmp_path / "r"), seeds=[0], progress=False, max_epochs=1,
+              save_checkpoints=False, on_epoch=commit_meanwhile)
+    with open(tmp_path / "r" / "run_info.json") as f:
+        assert json.load(f)["git_sha"] == "started-here"
+
+
 _KILL_SCRIPT = r"""
 import sys, jax.numpy as jnp, numpy as np
 from beag_jax import checkpoint
