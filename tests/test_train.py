@@ -236,13 +236,21 @@ def test_released_preset_builds_and_runs_one_epoch():
     assert np.isfinite(float(m["eval/final_dist"][0]))
 
 
-def test_resume_gives_the_same_metrics_as_an_uninterrupted_run(tmp_path):
+def test_resume_gives_the_same_metrics_as_an_uninterrupted_run(tmp_path, monkeypatch):
+    """Also: a run outlives commits made meanwhile, and run_info keeps the one it started from."""
     cfg = tiny()
     full = train_run(cfg, str(tmp_path / "full"), seeds=[0, 1], progress=False,
                      checkpoint_every=1)
+    monkeypatch.setenv("BEAG_GIT_SHA", "started-here")
+
+    def commit_meanwhile(epoch, rows):
+        monkeypatch.setenv("BEAG_GIT_SHA", "committed-later")
+
     part = train_run(cfg, str(tmp_path / "part"), seeds=[0, 1], progress=False,
-                     checkpoint_every=1, max_epochs=1)
+                     checkpoint_every=1, max_epochs=1, on_epoch=commit_meanwhile)
     assert part.epochs_done == 1 < full.epochs_done
+    with open(tmp_path / "part" / "run_info.json") as f:
+        assert json.load(f)["git_sha"] == "started-here"
     resumed = train_run(cfg, str(tmp_path / "part"), seeds=[0, 1], progress=False,
                         checkpoint_every=1, resume=True)
     assert resumed.epochs_done == full.epochs_done
@@ -256,19 +264,6 @@ def test_resume_gives_the_same_metrics_as_an_uninterrupted_run(tmp_path):
     for f in ("config.json", "metrics.jsonl", "metrics.csv", "run_info.json"):
         assert (d / f).exists(), f
     assert len(list((d / "graphs").glob("epoch_*.npz"))) == full.epochs_done + 1
-
-
-def test_run_info_names_the_commit_the_run_started_from(tmp_path, monkeypatch):
-    """A long run outlives commits made meanwhile: run_info keeps the one it started from."""
-    monkeypatch.setenv("BEAG_GIT_SHA", "started-here")
-
-    def commit_meanwhile(epoch, rows):
-        monkeypatch.setenv("BEAG_GIT_SHA", "committed-later")
-
-    train_run(tiny(), str(tmp_path / "r"), seeds=[0], progress=False, max_epochs=1,
-              save_checkpoints=False, on_epoch=commit_meanwhile)
-    with open(tmp_path / "r" / "run_info.json") as f:
-        assert json.load(f)["git_sha"] == "started-here"
 
 
 _KILL_SCRIPT = r"""
