@@ -9,7 +9,6 @@ export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1 BEAG_GIT_SHA=$(cat .sha 2>/d
 R=$OUT/rows.jsonl
 nvidia-smi --query-gpu=name,memory.total --format=csv,noheader | tee $OUT/gpu.txt
 
-# One bench_env_step call under a timeout: seconds, then its arguments.
 env_row() {  # seconds, then bench_env_step arguments
   local t=$1; shift
   timeout "$t" python3 benchmarks/bench_env_step.py --steps 10 --out $R "$@" 2>&1 | grep '^{' | cut -c 230-420
