@@ -4,10 +4,5 @@
 # peak memory. AntMaze-U, 200-step episodes so that an epoch fits: 1 and 8 seeds x 128 envs at
 # 0.5 updates per env step (the GPU training runs' settings), then 64 seeds x 16 envs.
 source benchmarks/gpu_setup.sh
-e2e() {  # seconds, then bench_train arguments
-  local t=$1; shift
-  timeout "$t" python3 benchmarks/bench_train.py --env antmaze-u --episode-length 200 \
-    --updates-per-env-step 0.5 --ablate --out $R "$@" 2>&1 | grep '^{' | cut -c 230-800
-}
 e2e 280 --seeds 1 8 --num-envs 128 --episodes 128
 e2e 150 --seeds 64 --num-envs 16 --episodes 16

@@ -21,3 +21,11 @@ planner_and_learner_rows() {
   timeout 40 python3 benchmarks/bench_update.py --seeds 8 64 --inner 20 --schedule static --out $R 2>&1 | grep '^{' | cut -c 230-600
   timeout 30 python3 benchmarks/bench_update.py --seeds 64 --inner 20 --schedule traced --out $R 2>&1 | grep '^{' | cut -c 230-600
 }
+
+# End-to-end AntMaze-U rows (bench_train.py) with 200-step episodes so that an epoch fits in a
+# call, at 0.5 updates per env step (the GPU training runs' settings), with time shares.
+e2e() {  # seconds, then bench_train arguments
+  local t=$1; shift
+  timeout "$t" python3 benchmarks/bench_train.py --env antmaze-u --episode-length 200 \
+    --updates-per-env-step 0.5 --ablate --out $R "$@" 2>&1 | grep '^{' | cut -c 230-800
+}

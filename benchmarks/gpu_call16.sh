@@ -1,0 +1,11 @@
+#!/usr/bin/env bash
+# Device-tool call 16 (timeouts sum to 450 s): what gpu_call15.sh leaves of gpu_call11.sh and
+# gpu_call14.sh. The rolled RK4's A/B at 4096 envs (through mjx.step), Reacher3D-wall, the
+# other mazes, and end-to-end AntMaze-U at 64 seeds x 16 envs.
+source benchmarks/gpu_setup.sh
+env_row 60 --envs antmaze-u --batches 4096 --mjx-step
+e2e 150 --seeds 64 --num-envs 16 --episodes 16
+env_row 50 --envs reacher3d-wall --batches 1 4096
+for e in antmaze-bottleneck antmaze-s antmaze-pi antmaze-complex; do
+  env_row 45 --envs $e --batches 4096
+done
