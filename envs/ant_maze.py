@@ -69,8 +69,20 @@ def ant_maze_xml(
     wall_friction: str = "1 0.5 0.5",
     solver_iterations: int = 4,
     ls_iterations: int = 8,
+    wall_bodies: bool = False,
 ) -> str:
-    """The ant plus one box per wall rectangle (x_min, x_max, y_min, y_max)."""
+    """The ant plus one box per wall rectangle (x_min, x_max, y_min, y_max).
+
+    wall_bodies: put each box in a static body of its own instead of in the world body. The
+    walls and the physics are the same (16 ants shot at the walls, 1,162 wall contacts: the
+    two models' states agree to 3e-9 after 150 env steps, the contacts' order aside); what
+    changes is C
+    MuJoCo's collision cost: its broadphase prunes by body bounding boxes and then tests every
+    geom of a body pair, so with the walls in the world body every wall is tested against
+    every ant body each substep, and with a body each only walls near the ant are. AntMaze-U,
+    64 envs, one thread: 1.2x over the ant without walls instead of 1.3-1.6x. MJX pairs geoms,
+    not bodies, so its model keeps them in the world (bodies would only add kinematics work).
+    """
     custom = ""
     if max_geom_pairs is not None:
         # MJX 3.17 reads these from the first numerics of <custom>: keep them first.
@@ -80,13 +92,16 @@ def ant_maze_xml(
   </custom>"""
     bits = WALL_CONTYPE if len(walls) else 0
     legs = "".join(_leg_xml(*leg, bits) for leg in _LEGS)
-    boxes = "".join(
-        f'\n    <geom name="wall_{k}" type="box" pos="{(x0 + x1) / 2} {(y0 + y1) / 2} '
-        f'{wall_height / 2}" size="{(x1 - x0) / 2} {(y1 - y0) / 2} {wall_height / 2}" '
-        f'contype="0" conaffinity="{WALL_CONTYPE}" friction="{wall_friction}" '
-        f'rgba="0.4 0.4 0.4 1"/>'
-        for k, (x0, x1, y0, y1) in enumerate(np.asarray(walls).reshape(-1, 4))
-    )
+    def box(k, x0, x1, y0, y1):
+        pos = f"{(x0 + x1) / 2} {(y0 + y1) / 2} {wall_height / 2}"
+        geom_pos = "" if wall_bodies else f'pos="{pos}" '
+        geom = (f'<geom name="wall_{k}" type="box" {geom_pos}'
+                f'size="{(x1 - x0) / 2} {(y1 - y0) / 2} {wall_height / 2}" contype="0" '
+                f'conaffinity="{WALL_CONTYPE}" friction="{wall_friction}" rgba="0.4 0.4 0.4 1"/>')
+        return f'<body name="wall_{k}_body" pos="{pos}">{geom}</body>' if wall_bodies else geom
+
+    boxes = "".join(f"\n    {box(k, *w)}"
+                    for k, w in enumerate(np.asarray(walls).reshape(-1, 4)))
     motors = "".join(
         f'\n    <motor ctrllimited="true" ctrlrange="-30.0 30.0" joint="{j}" gear="1"/>'
         for j in _ACTUATED
@@ -182,7 +197,7 @@ class AntMaze(MujocoGoalEnv):
         # no measurable cost; with MJX's 4 iterations and a cold start each env step the torso
         # drifts 0.1 from a warm-started mj_step loop in 10 steps, with 100 it stays within 2e-7.
         self._init_physics(xml(), frame_skip, physics,
-                           c_xml=xml(solver_iterations=100, ls_iterations=50),
+                           c_xml=xml(solver_iterations=100, ls_iterations=50, wall_bodies=True),
                            physics_threads=physics_threads)
 
     @property

@@ -248,6 +248,39 @@ def test_c_mujoco_backend_is_mj_step_under_jit_and_vmap():
     np.testing.assert_array_equal(alone[0], q[1, 2])
 
 
+def test_c_backends_wall_bodies_are_the_same_walls():
+    """The C backend's ant model puts each wall in a static body (a cheaper broadphase,
+    `ant_maze_xml(wall_bodies=...)`): 16 ants shot at the walls hit them, and end where they
+    end with the walls in the world body, to the contacts' order."""
+    from envs.ant_maze import ant_maze_xml
+
+    env = envs.make("antmaze-u", physics="mujoco")
+    world = ant_maze_xml(env.layout.walls_array, solver_iterations=100, ls_iterations=50)
+    assert env.c_xml != world and env.c_xml.count("<body name=\"wall_") == len(env.layout.walls)
+    ang = np.linspace(0, 2 * np.pi, ANTS, endpoint=False)
+    ctrl = np.random.default_rng(1).uniform(-30, 30, (ANTS, 100 * env.frame_skip, 8))
+    finals, wall_contacts = [], 0
+    for xml in (world, env.c_xml):
+        m = mujoco.MjModel.from_xml_string(xml)
+        state = np.zeros((ANTS, mujoco.mj_stateSize(m, mujoco.mjtState.mjSTATE_FULLPHYSICS)))
+        state[:, 1:1 + m.nq] = m.qpos0
+        state[:, 1 + m.nq:3 + m.nq] = 6 * np.stack([np.cos(ang), np.sin(ang)], -1)
+        out, _ = mujoco.rollout.rollout(m, mujoco.MjData(m), state, ctrl)
+        finals.append(out[:, -1])
+        walls = {mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"wall_{k}")
+                 for k in range(len(env.layout.walls))}
+        d = mujoco.MjData(m)
+        back = ANTS // 2  # shot along -x, at the outer wall 4 units behind the start
+        mujoco.mj_setState(m, d, state[back], mujoco.mjtState.mjSTATE_FULLPHYSICS)
+        for a in ctrl[back]:
+            d.ctrl[:] = a
+            mujoco.mj_step(m, d)
+            wall_contacts += sum(int(c.geom1 in walls or c.geom2 in walls)
+                                 for c in d.contact[:d.ncon])
+    assert wall_contacts > 20  # that ant did press on a wall, in both models
+    np.testing.assert_allclose(finals[1], finals[0], atol=1e-6)
+
+
 def test_c_mujoco_backend_reacher_agrees_with_mjx():
     """No contacts and the released solver settings in both: the arm's two backends agree."""
     mjx_env, c_env = envs.make("reacher3d-wall"), envs.make("reacher3d-wall", physics="mujoco")
