@@ -201,10 +201,10 @@ def walls_cost_table(rows: list[dict], out: list[str]) -> None:
         return (r["device_kind"], r.get("git_sha"), base(r["env"]), r.get("integrator"),
                 r.get("physics", "mjx.step"), r["batch"])
 
-    env_rows = [r for r in rows if r["name"] == "env_step"]
-    open_floor = {key(r): r for r in env_rows if base(r["env"]) != r["env"]}
-    pairs = [(r, open_floor[key(r)]) for r in env_rows
-             if base(r["env"]) == r["env"] and key(r) in open_floor]
+    pairs = _same_run_pairs(
+        [r for r in rows if r["name"] == "env_step"],
+        is_row=lambda r: base(r["env"]) == r["env"], is_ref=lambda r: base(r["env"]) != r["env"],
+        row_key=key, ref_key=key)
     _pair_table(out, "Walls cost (issue 2's target: at most 1.3x): env steps/s without walls "
                 "over with them, both measured at the same commit on the same card:", pairs,
                 ["env", "integrator", "physics", "max_geom_pairs_read", "batch"],
@@ -217,13 +217,38 @@ def c_rollout_ratio_table(rows: list[dict], out: list[str]) -> None:
     def key(r):
         return (r["device_kind"], r.get("git_sha"), r["env"], r.get("integrator"))
 
-    ref = {key(r): r for r in rows if r["name"] == "env_step_c_mujoco_rollout"}
-    pairs = [(r, ref[key(r)]) for r in rows
-             if r["name"] == "env_step" and key(r) in ref and r["batch"] >= 16]
+    pairs = _same_run_pairs(
+        [r for r in rows if r["name"] in ("env_step", "env_step_c_mujoco_rollout")],
+        is_row=lambda r: r["name"] == "env_step" and r["batch"] >= 16,
+        is_ref=lambda r: r["name"] == "env_step_c_mujoco_rollout",
+        row_key=lambda r: (*key(r), r.get("physics"), r["batch"]), ref_key=key)
     _pair_table(out, "The env against C MuJoCo's `mujoco.rollout` on one thread, same model, "
                 "same run (issue 2's CPU target: at least 1x):", pairs,
                 ["env", "integrator", "physics", "batch"],
                 ("steps_per_s", "c_rollout_1_thread_steps_per_s", "env_over_c_rollout"))
+
+
+def _same_run_pairs(rows, is_row, is_ref, row_key, ref_key) -> list[tuple[dict, dict]]:
+    """(row, reference) pairs as measured together: each row's reference is the nearest
+    reference row in file order whose ref_key matches (the later one on a tie), not counting
+    references beyond a re-measurement of the row itself (same row_key)."""
+    def nearest(i, step):
+        j = i + step
+        while 0 <= j < len(rows):
+            if is_ref(rows[j]) and ref_key(rows[j]) == ref_key(rows[i]):
+                return j
+            if is_row(rows[j]) and row_key(rows[j]) == row_key(rows[i]):
+                return None
+            j += step
+        return None
+
+    pairs = []
+    for i, r in enumerate(rows):
+        if is_row(r):
+            found = [j for j in (nearest(i, 1), nearest(i, -1)) if j is not None]
+            if found:
+                pairs.append((r, rows[min(found, key=lambda j: (abs(j - i), j < i))]))
+    return pairs
 
 
 def _pair_table(out: list[str], title: str, pairs: list[tuple[dict, dict]], cols: list[str],
