@@ -9,4 +9,4 @@ source benchmarks/gpu_setup.sh
 env_row 55 --envs antmaze-u --batches 4096 --plain
 env_row 75 --envs antmaze-u --batches 1 1024 16384
 planner_and_learner_rows
-e2e 280 --seeds 1 8 --num-envs 128 --episodes 128
+e2e 280 --seeds 8 1 --num-envs 128 --episodes 128  # 8 first: the issue-5 target row
