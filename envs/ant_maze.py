@@ -76,12 +76,12 @@ def ant_maze_xml(
     wall_bodies: put each box in a static body of its own instead of in the world body. The
     walls and the physics are the same (16 ants shot at the walls, 1,162 wall contacts: the
     two models' states agree to 3e-9 after 150 env steps, the contacts' order aside); what
-    changes is C
-    MuJoCo's collision cost: its broadphase prunes by body bounding boxes and then tests every
-    geom of a body pair, so with the walls in the world body every wall is tested against
-    every ant body each substep, and with a body each only walls near the ant are. AntMaze-U,
-    64 envs, one thread: 1.2x over the ant without walls instead of 1.3-1.6x. MJX pairs geoms,
-    not bodies, so its model keeps them in the world (bodies would only add kinematics work).
+    changes is C MuJoCo's collision cost. Its broadphase prunes by body bounding boxes and
+    then tests every geom of a body pair, so with the walls in the world body every wall is
+    tested against every ant body each substep, and with a body each only walls near the ant
+    are. AntMaze-U, 64 envs, one thread: 1.2x over the ant without walls instead of 1.3-1.6x.
+    MJX pairs geoms, not bodies, so its model keeps them in the world (bodies would only add
+    kinematics work).
     """
     custom = ""
     if max_geom_pairs is not None:
