@@ -206,7 +206,7 @@ def walls_cost_table(rows: list[dict], out: list[str]) -> None:
         is_row=lambda r: base(r["env"]) == r["env"], is_ref=lambda r: base(r["env"]) != r["env"],
         row_key=key, ref_key=key)
     _pair_table(out, "Walls cost (issue 2's target: at most 1.3x): env steps/s without walls "
-                "over with them, both measured at the same commit on the same card:", pairs,
+                "over with them, at one commit on one card, each pair measured together:", pairs,
                 ["env", "integrator", "physics", "max_geom_pairs_read", "batch"],
                 ("steps_per_s_walls", "steps_per_s_no_walls", "walls_cost"), inverse=True)
 
