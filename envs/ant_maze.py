@@ -75,7 +75,7 @@ def ant_maze_xml(
 
     wall_bodies: put each box in a static body of its own instead of in the world body. The
     walls and the physics are the same (16 ants shot at the walls, 1,162 wall contacts: the
-    two models' states agree to 3e-9 after 150 env steps, the contacts' order aside); what
+    two models' states agree to 2.4e-9 after 150 env steps, the contacts' order aside); what
     changes is C MuJoCo's collision cost. Its broadphase prunes by body bounding boxes and
     then tests every geom of a body pair, so with the walls in the world body every wall is
     tested against every ant body each substep, and with a body each only walls near the ant
@@ -131,6 +131,9 @@ def ant_maze_xml(
 
 
 # (layout, eval goals, episode length) per registered maze; see envs/__init__.py for the names.
+# The solver budget of the C backend's ant model (why: AntMaze.__init__).
+C_SOLVER = {"solver_iterations": 100, "ls_iterations": 50}
+
 ANT_MAZES = {
     "u": ((0.0, 16.0),),
     "bottleneck": ((0.0, 16.0),),
@@ -197,7 +200,7 @@ class AntMaze(MujocoGoalEnv):
         # no measurable cost; with MJX's 4 iterations and a cold start each env step the torso
         # drifts 0.1 from a warm-started mj_step loop in 10 steps, with 100 it stays within 2e-7.
         self._init_physics(xml(), frame_skip, physics,
-                           c_xml=xml(solver_iterations=100, ls_iterations=50, wall_bodies=True),
+                           c_xml=xml(**C_SOLVER, wall_bodies=True),
                            physics_threads=physics_threads)
 
     @property

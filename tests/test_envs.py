@@ -252,10 +252,10 @@ def test_c_backends_wall_bodies_are_the_same_walls():
     """The C backend's ant model puts each wall in a static body (a cheaper broadphase,
     `ant_maze_xml(wall_bodies=...)`): 16 ants shot at the walls hit them, and end where they
     end with the walls in the world body, to the contacts' order."""
-    from envs.ant_maze import ant_maze_xml
+    from envs.ant_maze import C_SOLVER, ant_maze_xml
 
     env = envs.make("antmaze-u", physics="mujoco")
-    world = ant_maze_xml(env.layout.walls_array, solver_iterations=100, ls_iterations=50)
+    world = ant_maze_xml(env.layout.walls_array, **C_SOLVER)
     assert env.c_xml != world and env.c_xml.count("<body name=\"wall_") == len(env.layout.walls)
     ang = np.linspace(0, 2 * np.pi, ANTS, endpoint=False)
     ctrl = np.random.default_rng(1).uniform(-30, 30, (ANTS, 100 * env.frame_skip, 8))
@@ -277,7 +277,7 @@ def test_c_backends_wall_bodies_are_the_same_walls():
             mujoco.mj_step(m, d)
             wall_contacts += sum(int(c.geom1 in walls or c.geom2 in walls)
                                  for c in d.contact[:d.ncon])
-    assert wall_contacts > 20  # that ant did press on a wall, in both models
+    assert wall_contacts > 20  # that ant did press on a wall (counted over both models)
     np.testing.assert_allclose(finals[1], finals[0], atol=1e-6)
 
 
