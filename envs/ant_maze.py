@@ -130,10 +130,10 @@ def ant_maze_xml(
 """
 
 
-# (layout, eval goals, episode length) per registered maze; see envs/__init__.py for the names.
 # The solver budget of the C backend's ant model (why: AntMaze.__init__).
 C_SOLVER = {"solver_iterations": 100, "ls_iterations": 50}
 
+# (layout, eval goals, episode length) per registered maze; see envs/__init__.py for the names.
 ANT_MAZES = {
     "u": ((0.0, 16.0),),
     "bottleneck": ((0.0, 16.0),),
