@@ -84,3 +84,15 @@ def read_rows(run_dir: str) -> list[dict]:
         return []
     with open(path) as f:
         return [json.loads(line) for line in f if line.strip()]
+
+
+def epoch_clock(rows: list[dict]) -> dict[int, float]:
+    """Epoch -> wall-clock seconds since the run started, from the rows' `time/wall_s`
+    (summed over resumed processes, see beag_jax.run.train_run); epochs without it are left
+    out. Rows of one epoch share a clock except in a multi-process run: the slowest counts."""
+    clock: dict[int, float] = {}
+    for r in rows:
+        if "time/wall_s" in r:
+            clock[r["epoch"]] = max(clock.get(r["epoch"], 0.0), float(r["time/wall_s"]))
+    return clock
+

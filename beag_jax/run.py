@@ -108,6 +108,39 @@ class RunResult:
     compile_s: float
 
 
+def _clock_at(rows: list[dict], run_dir: str, epoch: int) -> float | None:
+    """Seconds of wall-clock the run had spent when `epoch` ended: its row's time/wall_s, or
+    for a run from before that field, the finished process's run_info if it ended there.
+    None when unknown (then resumed rows carry time/process_s only)."""
+    at = [r["time/wall_s"] for r in rows if r["epoch"] == epoch and "time/wall_s" in r]
+    if at:
+        return float(at[0])
+    if epoch == 0:
+        return 0.0
+    try:
+        with open(os.path.join(run_dir, "run_info.json")) as f:
+            info = json.load(f)
+    except (OSError, ValueError):
+        return None
+    if not info.get("resumed") and info.get("epochs_done") == epoch:
+        return float(info["wall_s"])
+    return None
+
+
+def _previous_segments(run_dir: str) -> list[dict]:
+    try:
+        with open(os.path.join(run_dir, "run_info.json")) as f:
+            info = json.load(f)
+    except (OSError, ValueError):
+        return []
+    if "segments" in info:
+        return list(info["segments"])
+    if info.get("resumed") or "epochs_done" not in info:
+        return []  # an older resumed process: where it started is not recorded
+    return [{"git_sha": info.get("git_sha"), "device": info.get("device"),
+             "epochs": [0, info["epochs_done"]], "wall_s": info.get("wall_s")}]
+
+
 def train_run(
     cfg: TrainConfig,
     run_dir: str,
@@ -138,7 +171,15 @@ def train_run(
     entry per entry of `seeds` (which may then repeat a seed): one program trains every row.
 
     `make_distance_fn` swaps Eq. 4's distance (see `make_train`). config.json records its
-    name, not the function: pass the same one again to resume such a run."""
+    name, not the function: pass the same one again to resume such a run.
+
+    Each metrics row also carries the host's clock, which is not a training metric (a resumed
+    run matches an uninterrupted one in every other key): `time/process_s`, seconds since this
+    process started (init and compilation included) when the epoch ended, and `time/wall_s`,
+    the same summed over every process that trained the run, so that wall-clock to a success
+    level stays honest across `--resume`. Time a killed process spent after its last
+    checkpoint is not counted; `time/wall_s` is left out of resumed rows when an older process
+    did not record its time. run_info.json's `segments` lists the processes."""
     seed_list = list(range(seeds)) if isinstance(seeds, int) else list(seeds)
     if resume:
         check_distance_fn(run_dir, make_distance_fn, "resume")
@@ -275,6 +316,8 @@ def _train_seeds(cfg: TrainConfig, run_dir: str, seed_list: list[int],
         if sharding is not None:
             state = jax.device_put(state, sharding)
     writer = MetricsWriter(run_dir, keep_through_epoch=start_epoch if resume else None)
+    clock_offset = _clock_at(writer.rows, run_dir, start_epoch) if resume else 0.0
+    segments = _previous_segments(run_dir) if resume else []
     last = trainer.num_epochs if max_epochs is None else min(trainer.num_epochs,
                                                              start_epoch + max_epochs)
     if not resume:
@@ -296,6 +339,10 @@ def _train_seeds(cfg: TrainConfig, run_dir: str, seed_list: list[int],
         if ep == start_epoch:
             compile_s = dt
         epochs_done = ep + 1
+        process_s = time.time() - t0
+        metrics["time/process_s"] = np.full(len(seed_list), round(process_s, 3))
+        if clock_offset is not None:
+            metrics["time/wall_s"] = np.full(len(seed_list), round(clock_offset + process_s, 3))
         # Stop when another epoch like this one would overrun the budget (the first epoch's
         # time is mostly compilation, so it does not predict the next one).
         next_epoch_s = dt if ep > start_epoch else 0.0
@@ -340,6 +387,11 @@ def _train_seeds(cfg: TrainConfig, run_dir: str, seed_list: list[int],
             "steps_per_epoch_per_seed": trainer.steps_per_epoch,
             "epochs_done": epochs_done, "seeds": seed_list, "resumed": resume,
             "stopped_on_nonfinite": stopped, "stopped_early_reason": early}
+    # Every process that trained this run directory, oldest first (a killed one is missing:
+    # it wrote no run_info, but its checkpointed epochs' rows carry time/process_s).
+    info["segments"] = segments + [{
+        "git_sha": sha, "device": info["device"], "epochs": [start_epoch, epochs_done],
+        "wall_s": info["wall_s"]}]
     with open(os.path.join(run_dir, "run_info.json"), "w") as f:
         json.dump(info, f, indent=2)
     return result

@@ -140,11 +140,18 @@ def summarise_run(run_dir: str, fixed: dict, traced: list[str] = ()) -> list[dic
     """summary.csv's rows for one finished run directory: one per traced combination."""
     from beag_jax.logs import read_rows
 
-    return _summarise(read_rows(run_dir), fixed, list(traced), _epoch_clock(run_dir))
+    rows = read_rows(run_dir)
+    return _summarise(rows, fixed, list(traced), _epoch_clock(run_dir, rows))
 
 
-def _epoch_clock(run_dir: str) -> dict[int, float]:
-    """Epoch -> wall-clock seconds since the run started (init, compile and warm-up included)."""
+def _epoch_clock(run_dir: str, rows: list[dict]) -> dict[int, float]:
+    """Epoch -> wall-clock seconds since the run started (init, compile and warm-up included):
+    the rows' clock, or for rows from before it, the run_info of a run never resumed."""
+    from beag_jax.logs import epoch_clock
+
+    clock = epoch_clock(rows)
+    if clock:
+        return clock
     try:
         with open(os.path.join(run_dir, "run_info.json")) as f:
             info = json.load(f)

@@ -17,7 +17,7 @@ import sys
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-from beag_jax.logs import read_rows  # noqa: E402
+from beag_jax.logs import epoch_clock, read_rows  # noqa: E402
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -39,6 +39,36 @@ def _graph_text(cfg: dict) -> str:
     return f"{nodes}, refinement {cfg.get('refine_trigger', 'path')}"
 
 
+def _wall_text(info: dict, clock: dict[int, float], last_epoch: int) -> str:
+    """The run's wall-clock: from the rows' clock (summed over resumed processes) when it
+    reaches the last epoch, else what run_info's processes recorded, gaps named."""
+    segments = info.get("segments") or [{"epochs": [0, info.get("epochs_done", last_epoch)],
+                                         "wall_s": info["wall_s"]}]
+    processes = f" over {len(segments)} processes" if len(segments) > 1 else ""
+    if last_epoch in clock:
+        return f"{clock[last_epoch]:.0f} s{processes}"
+    if info.get("resumed") and "segments" not in info:
+        return (f"{info['wall_s']:.0f} s in its last process, which resumed it at an epoch "
+                "not recorded (earlier processes' time not recorded)")
+    known = sum(seg["wall_s"] for seg in segments)
+    text = f"{known:.0f} s{processes}"
+    done, gaps = 0, []
+    for seg in segments:
+        a, b = seg["epochs"]
+        if a > done:
+            gaps.append(f"{done + 1}-{a}")
+        done = b
+    if gaps:
+        text += (f" (epochs {', '.join(gaps)} were trained by a process that was killed "
+                 "before it recorded its time: not counted)")
+    return text
+
+
+def _at_clock(rows: list[dict], seed: int, clock: dict[int, float]) -> str:
+    hit = [r["epoch"] for r in rows if r["seed"] == seed and r["eval/success"] >= 0.9]
+    return f" ({clock[min(hit)]:,.0f} s)" if hit and min(hit) in clock else ""
+
+
 def summarize(run_dir: str) -> str:
     meta = json.load(open(os.path.join(run_dir, "config.json")))
     info = json.load(open(os.path.join(run_dir, "run_info.json")))
@@ -55,12 +85,13 @@ def summarize(run_dir: str) -> str:
     rel = os.path.relpath(run_dir, ROOT)
     card = (f"CPU ({info['cpu_count']} cores)" if info.get("cpu_count") else "CPU") \
         if info["platform"] == "cpu" else info["device"]
+    clock = epoch_clock(rows)
     lines = [
         f"### {cfg['env']} ({name})",
         "",
         f"- card: {card}, seeds: {len(meta['seeds'])} at once, "
         f"env steps per seed: {steps:,} of the {cfg['total_env_steps']:,} budget "
-        f"({last_epoch} epochs), wall-clock: {info['wall_s']:.0f} s "
+        f"({last_epoch} epochs), wall-clock: {_wall_text(info, clock, last_epoch)} "
         f"(first epoch incl. compile {info['first_epoch_s_incl_compile']:.0f} s)",
         f"- settings (config.json): num_envs {cfg['num_envs']}, "
         f"updates/env step {cfg['updates_per_env_step']}, batch {cfg['batch_size']}, "
@@ -77,7 +108,8 @@ def summarize(run_dir: str) -> str:
         f"{succ.std():.2f}; strict (within delta_r): {strict.mean():.2f}; best per seed: "
         + ", ".join(f"{best[s]:.1f}" for s in meta["seeds"]),
         "- env steps to 0.9 success per seed: "
-        + ", ".join("not reached" if t is None else f"{t:,}" for t in to09),
+        + ", ".join("not reached" if t is None else f"{t:,}" + _at_clock(rows, s, clock)
+                    for s, t in zip(meta["seeds"], to09, strict=True)),
         f"- graph at the end (seed mean): {np.mean([r['graph/nodes'] for r in last]):.0f} "
         f"nodes, {np.mean([r['graph/cut'] for r in last]):.0f} cut, "
         f"{np.mean([r['graph/reached_nodes'] for r in last]):.0f} reached, "

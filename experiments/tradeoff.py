@@ -24,7 +24,7 @@ import sys
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-from beag_jax.logs import read_rows  # noqa: E402
+from beag_jax.logs import epoch_clock, read_rows  # noqa: E402
 from beag_jax.sweep import SUCCESS_THRESHOLD  # noqa: E402
 
 COLS = ("num_envs", "updates_per_env_step", "batch_size")
@@ -94,7 +94,11 @@ def curves(run_dir: str):
     epochs = sorted({r["epoch"] for r in rows})
     steps = [np.mean([r["train/env_steps"] for r in rows if r["epoch"] == e]) for e in epochs]
     succ = [np.mean([r["eval/success"] for r in rows if r["epoch"] == e]) for e in epochs]
-    wall = np.cumsum(info["epoch_s"][: len(epochs)]) + info["init_s_incl_compile_and_warmup"]
+    clock = epoch_clock(rows)
+    if all(e in clock for e in epochs):  # carried across resumes
+        wall = np.array([clock[e] for e in epochs])
+    else:  # rows from before the clock: a run of one process
+        wall = np.cumsum(info["epoch_s"][: len(epochs)]) + info["init_s_incl_compile_and_warmup"]
     return np.array(steps), np.array(succ), wall, info
 
 

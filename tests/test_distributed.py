@@ -66,7 +66,8 @@ def _same(a_rows, b_rows):
     assert [(r["epoch"], r["seed"]) for r in a_rows] == [(r["epoch"], r["seed"]) for r in b_rows]
     for a, b in zip(a_rows, b_rows, strict=True):
         for k in a:
-            assert a[k] == pytest.approx(b[k], rel=1e-4, abs=1e-5), (k, a["seed"])
+            if not k.startswith("time/"):  # the host's clock
+                assert a[k] == pytest.approx(b[k], rel=1e-4, abs=1e-5), (k, a["seed"])
 
 
 def test_process_seed_blocks_cover_every_seed_once():

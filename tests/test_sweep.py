@@ -2,6 +2,7 @@
 inside one program give what separately compiled configs give."""
 
 import dataclasses
+import json
 
 import jax
 import numpy as np
@@ -93,3 +94,22 @@ def test_run_sweep_writes_one_run_per_static_value_and_a_summary(tmp_path):
         assert 0.0 <= float(r["eval_success_mean"]) <= 1.0
         assert int(r["seeds_reaching"]) in (0, 1)
         assert ("wall_s_to_threshold_median" in r) and ("env_steps_to_threshold_median" in r)
+
+
+def test_the_epoch_clock_comes_from_the_rows_and_survives_a_resume(tmp_path):
+    """Time to threshold of a resumed run: from the rows' time/wall_s (the slowest process of
+    an epoch counts), not from run_info, whose clock restarted with the last process."""
+    rows = [{"epoch": 1, "seed": 0, "time/wall_s": 10.0}, {"epoch": 1, "seed": 1,
+                                                           "time/wall_s": 12.5},
+            {"epoch": 2, "seed": 0, "time/wall_s": 30.0}, {"epoch": 2, "seed": 1,
+                                                           "time/wall_s": 29.0}]
+    with open(tmp_path / "run_info.json", "w") as f:
+        json.dump({"resumed": True, "epoch_s": [5.0], "init_s_incl_compile_and_warmup": 1.0}, f)
+    assert sweep._epoch_clock(str(tmp_path), rows) == {1: 12.5, 2: 30.0}
+    # Rows from before the clock: only a run never resumed has an honest one.
+    old = [{k: v for k, v in r.items() if k != "time/wall_s"} for r in rows]
+    assert sweep._epoch_clock(str(tmp_path), old) == {}
+    with open(tmp_path / "run_info.json", "w") as f:
+        json.dump({"resumed": False, "epoch_s": [5.0, 7.0],
+                   "init_s_incl_compile_and_warmup": 1.0}, f)
+    assert sweep._epoch_clock(str(tmp_path), old) == {1: 6.0, 2: 13.0}

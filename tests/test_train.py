@@ -259,7 +259,17 @@ def test_resume_gives_the_same_metrics_as_an_uninterrupted_run(tmp_path, monkeyp
     assert len(a) == len(b)
     for ra, rb in zip(a, b, strict=True):
         for k in ra:
-            assert ra[k] == pytest.approx(rb[k], rel=1e-5, abs=1e-6), k
+            if not k.startswith("time/"):  # the host's clock
+                assert ra[k] == pytest.approx(rb[k], rel=1e-5, abs=1e-6), k
+    # The clock goes on across the resume: epoch 2 ends after epoch 1 plus the new process's
+    # start, and each process's own clock restarts.
+    wall = {r["epoch"]: r["time/wall_s"] for r in b}
+    proc = {r["epoch"]: r["time/process_s"] for r in b}
+    assert wall[1] == proc[1] and wall[2] == pytest.approx(wall[1] + proc[2], abs=2e-3)
+    assert all(wall[e] < wall[e + 1] for e in range(1, full.epochs_done))
+    with open(tmp_path / "part" / "run_info.json") as f:
+        segments = json.load(f)["segments"]
+    assert [s["epochs"] for s in segments] == [[0, 1], [1, full.epochs_done]]
     d = tmp_path / "full"
     for f in ("config.json", "metrics.jsonl", "metrics.csv", "run_info.json"):
         assert (d / f).exists(), f
