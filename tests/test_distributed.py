@@ -12,6 +12,7 @@ import time
 import pytest
 
 from beag_jax import distributed
+from tests.test_train import assert_same_metrics
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -64,10 +65,7 @@ def _rows(procs, timeout=900):
 
 def _same(a_rows, b_rows):
     assert [(r["epoch"], r["seed"]) for r in a_rows] == [(r["epoch"], r["seed"]) for r in b_rows]
-    for a, b in zip(a_rows, b_rows, strict=True):
-        for k in a:
-            if not k.startswith("time/"):  # the host's clock
-                assert a[k] == pytest.approx(b[k], rel=1e-4, abs=1e-5), (k, a["seed"])
+    assert_same_metrics(a_rows, b_rows, rel=1e-4, abs=1e-5)
 
 
 def test_process_seed_blocks_cover_every_seed_once():

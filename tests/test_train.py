@@ -28,6 +28,15 @@ TINY_AGENT = AgentConfig(networks=NetworkConfig(hidden=(32, 32)), lr_actor=1e-3,
                          target_update_every=1, polyak=0.95)
 
 
+def assert_same_metrics(a_rows, b_rows, rel=1e-5, abs=1e-6):
+    """Row by row, every key but the host's clock (time/*), which no two runs share."""
+    assert len(a_rows) == len(b_rows)
+    for a, b in zip(a_rows, b_rows, strict=True):
+        for k in a:
+            if not k.startswith("time/"):
+                assert a[k] == pytest.approx(b[k], rel=rel, abs=abs), (k, a.get("seed"))
+
+
 def tiny(**kw) -> TrainConfig:
     env = envs.make("point-maze-u")
     cfg = get_preset("paper", "point-maze-u", env)
@@ -256,11 +265,7 @@ def test_resume_gives_the_same_metrics_as_an_uninterrupted_run(tmp_path, monkeyp
     assert resumed.epochs_done == full.epochs_done
     a = sorted(full.rows, key=lambda r: (r["epoch"], r["seed"]))
     b = sorted(resumed.rows, key=lambda r: (r["epoch"], r["seed"]))
-    assert len(a) == len(b)
-    for ra, rb in zip(a, b, strict=True):
-        for k in ra:
-            if not k.startswith("time/"):  # the host's clock
-                assert ra[k] == pytest.approx(rb[k], rel=1e-5, abs=1e-6), k
+    assert_same_metrics(a, b)
     # The clock goes on across the resume: epoch 2 ends after epoch 1 plus the new process's
     # start, and each process's own clock restarts.
     wall = {r["epoch"]: r["time/wall_s"] for r in b}
@@ -380,9 +385,7 @@ def test_seeds_sharded_over_forced_host_devices_equal_unsharded(tmp_path):
                              cwd=os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
         assert res.returncode == 0, res.stderr[-2000:]
         out[n] = json.loads(res.stdout.strip().splitlines()[-1])
-    for a, b in zip(out[1], out[2], strict=True):
-        for k in a:
-            assert a[k] == pytest.approx(b[k], rel=1e-4, abs=1e-5), k
+    assert_same_metrics(out[1], out[2], rel=1e-4, abs=1e-5)
 
 
 def test_bounded_replanning_serves_highest_priority_first():
