@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import json
 import os
+import signal
 import sys
 from typing import Annotated
 
@@ -143,17 +145,41 @@ def _train(argv):
         meta = json.load(open(meta_path))
         cfg = config_from_dict(meta["config"])
         try:
-            res = train_run(cfg, resume, meta["seeds"], meta["base_seed"], resume=True,
-                            hparams=meta.get("hparams"), **_resume_kw(argv))
+            with _sigterm_as_interrupt():
+                res = train_run(cfg, resume, meta["seeds"], meta["base_seed"], resume=True,
+                                hparams=meta.get("hparams"), **_resume_kw(argv))
         except ValueError as e:
             raise SystemExit(f"error: {e}") from None
         _report(res)
+        if res.interrupted:
+            raise SystemExit(130)
         return
     try:
-        res = train_run(args.config, args.out, args.seeds, **_run_kw(args))
+        with _sigterm_as_interrupt():
+            res = train_run(args.config, args.out, args.seeds, **_run_kw(args))
     except ValueError as e:
         raise SystemExit(f"error: {e}") from None
     _report(res)
+    if res.interrupted:
+        raise SystemExit(130)
+
+
+@contextlib.contextmanager
+def _sigterm_as_interrupt():
+    """SIGTERM (a scheduler's stop, `kill`) stops training as Ctrl-C does: after the rows
+    written so far, with run_info.json saying why (beag_jax.run.train_run)."""
+    def interrupt(signum, frame):
+        raise KeyboardInterrupt
+
+    try:
+        previous = signal.signal(signal.SIGTERM, interrupt)
+    except ValueError:  # not the main thread: leave signals alone
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 def _sweep(argv):
@@ -184,6 +210,9 @@ def _report(res):
         return
 
     last = [r for r in res.rows if r["epoch"] == res.epochs_done]
+    if not last:  # stopped before its first epoch ended
+        print(f"no epoch finished; {res.run_dir} holds the config")
+        return
     succ = sum(r["eval/success"] for r in last) / max(len(last), 1)
     meta = json.load(open(os.path.join(res.run_dir, "config.json")))
     env = make_env(config_from_dict(meta["config"]))

@@ -106,6 +106,7 @@ class RunResult:
     stopped_on_nonfinite: bool
     wall_s: float
     compile_s: float
+    interrupted: bool = False
 
 
 def _clock_at(rows: list[dict], run_dir: str, epoch: int) -> float | None:
@@ -328,56 +329,67 @@ def _train_seeds(cfg: TrainConfig, run_dir: str, seed_list: list[int],
 
         bar = tqdm(total=trainer.num_epochs, initial=start_epoch, unit="epoch",
                    desc=f"{cfg.env} x{len(seed_list)} seeds")
-    compile_s, stopped, epoch_s, early = 0.0, False, [], None
+    compile_s, stopped, epoch_s, early, interrupted = 0.0, False, [], None, False
     epochs_done = start_epoch
-    for ep in range(start_epoch, last):
-        t_ep = time.time()
-        state, metrics = epoch_fn(state)
-        metrics = jax.device_get(metrics)
-        dt = time.time() - t_ep
-        epoch_s.append(round(dt, 3))
-        if ep == start_epoch:
-            compile_s = dt
-        epochs_done = ep + 1
-        process_s = time.time() - t0
-        metrics["time/process_s"] = np.full(len(seed_list), round(process_s, 3))
-        if clock_offset is not None:
-            metrics["time/wall_s"] = np.full(len(seed_list), round(clock_offset + process_s, 3))
-        # Stop when another epoch like this one would overrun the budget (the first epoch's
-        # time is mostly compilation, so it does not predict the next one).
-        next_epoch_s = dt if ep > start_epoch else 0.0
-        out_of_time = (time_budget_s is not None
-                       and time.time() - t0 + next_epoch_s > time_budget_s)
-        rows = writer.write_epoch(epochs_done, metrics, seed_list)
-        if graph_every and (epochs_done % graph_every == 0 or epochs_done == last):
-            save_graph_snapshot(run_dir, state, epochs_done)
-        nonfinite = float(np.max(metrics.get("train/nonfinite", np.zeros(1)))) > 0
-        if save_checkpoints and (epochs_done % checkpoint_every == 0 or epochs_done == last
-                                 or nonfinite or out_of_time):
-            checkpoint.save(mgr, epochs_done, state)
-        if bar is not None:
-            sps = trainer.steps_per_epoch * len(seed_list) / max(dt, 1e-9)
-            bar.set_postfix({"env_steps": int(np.mean(metrics["train/env_steps"])),
-                             "steps/s": f"{sps:.0f}",
-                             "success": f"{np.mean(metrics['eval/success']):.2f}"})
-            bar.update(1)
-        if on_epoch is not None:
-            on_epoch(epochs_done, rows)
-        if nonfinite and cfg.stop_on_nonfinite:
-            print(f"stopping: non-finite learner loss at epoch {epochs_done}; data and "
-                  f"checkpoint kept in {run_dir}")
-            stopped, early = True, "non-finite learner loss"
-            break
-        if out_of_time:
-            early = f"time budget of {time_budget_s:.0f} s (time_budget_s)"
-            print(f"stopping: time budget of {time_budget_s:.0f}s used after epoch {epochs_done}")
-            break
+    last_checkpoint = start_epoch if resume else None
+    try:
+        for ep in range(start_epoch, last):
+            t_ep = time.time()
+            state, metrics = epoch_fn(state)
+            metrics = jax.device_get(metrics)
+            dt = time.time() - t_ep
+            epoch_s.append(round(dt, 3))
+            if ep == start_epoch:
+                compile_s = dt
+            process_s = time.time() - t0
+            metrics["time/process_s"] = np.full(len(seed_list), round(process_s, 3))
+            if clock_offset is not None:
+                metrics["time/wall_s"] = np.full(len(seed_list),
+                                                 round(clock_offset + process_s, 3))
+            # Stop when another epoch like this one would overrun the budget (the first epoch's
+            # time is mostly compilation, so it does not predict the next one).
+            next_epoch_s = dt if ep > start_epoch else 0.0
+            out_of_time = (time_budget_s is not None
+                           and time.time() - t0 + next_epoch_s > time_budget_s)
+            rows = writer.write_epoch(ep + 1, metrics, seed_list)
+            epochs_done = ep + 1
+            if graph_every and (epochs_done % graph_every == 0 or epochs_done == last):
+                save_graph_snapshot(run_dir, state, epochs_done)
+            nonfinite = float(np.max(metrics.get("train/nonfinite", np.zeros(1)))) > 0
+            if save_checkpoints and (epochs_done % checkpoint_every == 0 or epochs_done == last
+                                     or nonfinite or out_of_time):
+                checkpoint.save(mgr, epochs_done, state)
+                last_checkpoint = epochs_done
+            if bar is not None:
+                sps = trainer.steps_per_epoch * len(seed_list) / max(dt, 1e-9)
+                bar.set_postfix({"env_steps": int(np.mean(metrics["train/env_steps"])),
+                                 "steps/s": f"{sps:.0f}",
+                                 "success": f"{np.mean(metrics['eval/success']):.2f}"})
+                bar.update(1)
+            if on_epoch is not None:
+                on_epoch(epochs_done, rows)
+            if nonfinite and cfg.stop_on_nonfinite:
+                print(f"stopping: non-finite learner loss at epoch {epochs_done}; data and "
+                      f"checkpoint kept in {run_dir}")
+                stopped, early = True, "non-finite learner loss"
+                break
+            if out_of_time:
+                early = f"time budget of {time_budget_s:.0f} s (time_budget_s)"
+                print(f"stopping: time budget of {time_budget_s:.0f}s used after epoch "
+                      f"{epochs_done}")
+                break
+    except KeyboardInterrupt:  # Ctrl-C, or SIGTERM under `beag train`: keep what is written
+        kept = "none" if last_checkpoint is None else f"epoch {last_checkpoint}"
+        early = f"interrupted (KeyboardInterrupt) after epoch {epochs_done}; checkpoint: {kept}"
+        print(f"stopping: {early}; data kept in {run_dir}")
+        interrupted = True
     if bar is not None:
         bar.close()
     writer.close()
     if mgr is not None:
         mgr.close()
-    result = RunResult(run_dir, writer.rows, epochs_done, stopped, time.time() - t0, compile_s)
+    result = RunResult(run_dir, writer.rows, epochs_done, stopped, time.time() - t0, compile_s,
+                       interrupted)
     info = {"device": jax.devices()[0].device_kind, "platform": jax.devices()[0].platform,
             "num_devices": jax.local_device_count(), "jax": jax.__version__,
             "git_sha": sha,

@@ -356,6 +356,25 @@ def test_cli_train_writes_config_metrics_and_plots(tmp_path):
     assert res.returncode == 0, res.stderr[-2000:]
     epochs = [json.loads(line)["epoch"] for line in open(out / "metrics.jsonl")]
     assert epochs == [1, 2], epochs  # epoch 0 is the warm-up
+    # SIGTERM (a scheduler's stop) ends a run as Ctrl-C does: exit 130, the rows kept and
+    # run_info.json saying why, with every process of the run and a clock that went on.
+    # (no checkpoint is due, so the signal lands in an epoch, not in a checkpoint write)
+    proc = subprocess.Popen(resume + ["--checkpoint-every", "1000"], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    t0 = time.time()
+    while len(open(out / "metrics.jsonl").readlines()) < 3 and time.time() - t0 < 600:
+        assert proc.poll() is None, proc.communicate()[1][-2000:]
+        time.sleep(0.2)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=300)
+    assert proc.returncode == 130, err[-2000:]
+    info = json.load(open(out / "run_info.json"))
+    assert info["stopped_early_reason"].startswith("interrupted"), info
+    assert [seg["epochs"][0] for seg in info["segments"]] == [0, 1, 2], info["segments"]
+    rows = [json.loads(line) for line in open(out / "metrics.jsonl")]
+    assert [r["epoch"] for r in rows[:3]] == [1, 2, 3]
+    wall = [r["time/wall_s"] for r in rows]
+    assert wall == sorted(wall) and rows[2]["time/process_s"] < wall[2]
     # ... and refuses what config.json fixes, naming what it allows.
     bad = subprocess.run(resume + ["--seeds", "4"], capture_output=True, text=True, timeout=120)
     assert bad.returncode != 0 and "--time-budget-s" in (bad.stderr + bad.stdout)
