@@ -61,8 +61,8 @@ def _wall_text(info: dict, clock: dict[int, float], last_epoch: int) -> str:
     if last_epoch > done:
         gaps.append(f"{done + 1}-{last_epoch}")
     if gaps:
-        text += (f" (epochs {', '.join(gaps)} were trained by a process that was killed "
-                 "before it recorded its time: not counted)")
+        text += (f" (epochs {', '.join(gaps)}: trained by processes killed before they "
+                 "recorded their time, not counted)")
     return text
 
 
