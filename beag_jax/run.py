@@ -118,21 +118,24 @@ def _clock_at(rows: list[dict], run_dir: str, epoch: int) -> float | None:
         return float(at[0])
     if epoch == 0:
         return 0.0
-    try:
-        with open(os.path.join(run_dir, "run_info.json")) as f:
-            info = json.load(f)
-    except (OSError, ValueError):
-        return None
+    info = _read_run_info(run_dir)
     if not info.get("resumed") and info.get("epochs_done") == epoch:
         return float(info["wall_s"])
     return None
 
 
-def _previous_segments(run_dir: str) -> list[dict]:
+def _read_run_info(run_dir: str) -> dict:
+    """The last finished process's run_info.json; {} if none (it was killed, or never ran)."""
     try:
         with open(os.path.join(run_dir, "run_info.json")) as f:
-            info = json.load(f)
+            return json.load(f)
     except (OSError, ValueError):
+        return {}
+
+
+def _previous_segments(run_dir: str) -> list[dict]:
+    info = _read_run_info(run_dir)
+    if not info:
         return []
     if "segments" in info:
         return list(info["segments"])
