@@ -61,8 +61,9 @@ def _wall_text(info: dict, clock: dict[int, float], last_epoch: int) -> str:
     if last_epoch > done:
         gaps.append(f"{done + 1}-{last_epoch}")
     if gaps:
-        text += (f" (epochs {', '.join(gaps)}: trained by processes killed before they "
-                 "recorded their time, not counted)")
+        text = (f"{known:.0f} s in the {len(segments)} processes that recorded it (epochs "
+                f"{', '.join(gaps)}: trained by processes killed before they recorded their "
+                "time, not counted)")
     return text
 
 
