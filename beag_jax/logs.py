@@ -95,4 +95,3 @@ def epoch_clock(rows: list[dict]) -> dict[int, float]:
         if "time/wall_s" in r:
             clock[r["epoch"]] = max(clock.get(r["epoch"], 0.0), float(r["time/wall_s"]))
     return clock
-

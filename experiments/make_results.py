@@ -51,7 +51,6 @@ def _wall_text(info: dict, clock: dict[int, float], last_epoch: int) -> str:
         return (f"{info['wall_s']:.0f} s in its last process, which resumed it at an epoch "
                 "not recorded (earlier processes' time not recorded)")
     known = sum(seg["wall_s"] for seg in segments)
-    text = f"{known:.0f} s{processes}"
     done, gaps = 0, []
     for seg in segments:
         a, b = seg["epochs"]
@@ -60,11 +59,11 @@ def _wall_text(info: dict, clock: dict[int, float], last_epoch: int) -> str:
         done = b
     if last_epoch > done:
         gaps.append(f"{done + 1}-{last_epoch}")
-    if gaps:
-        text = (f"{known:.0f} s in the {len(segments)} processes that recorded it (epochs "
-                f"{', '.join(gaps)}: trained by processes killed before they recorded their "
-                "time, not counted)")
-    return text
+    if not gaps:
+        return f"{known:.0f} s{processes}"
+    return (f"{known:.0f} s in the {len(segments)} processes that recorded it (epochs "
+            f"{', '.join(gaps)}: trained by processes killed before they recorded their time, "
+            "not counted)")
 
 
 def _at_clock(rows: list[dict], seed: int, clock: dict[int, float]) -> str:
