@@ -86,12 +86,18 @@ def read_rows(run_dir: str) -> list[dict]:
         return [json.loads(line) for line in f if line.strip()]
 
 
-def epoch_clock(rows: list[dict]) -> dict[int, float]:
+def epoch_clock(rows: list[dict], run_info: dict | None = None) -> dict[int, float]:
     """Epoch -> wall-clock seconds since the run started, from the rows' `time/wall_s`
     (summed over resumed processes, see beag_jax.run.train_run); epochs without it are left
-    out. Rows of one epoch share a clock except in a multi-process run: the slowest counts."""
+    out. Rows of one epoch share a clock except in a multi-process run: the slowest counts.
+
+    Rows from before that field: given its run_info.json, a run never resumed still has an
+    honest clock (its init plus its epochs); a resumed one's restarted, so none ({})."""
     clock: dict[int, float] = {}
     for r in rows:
         if "time/wall_s" in r:
             clock[r["epoch"]] = max(clock.get(r["epoch"], 0.0), float(r["time/wall_s"]))
-    return clock
+    if clock or not run_info or run_info.get("resumed") or "epoch_s" not in run_info:
+        return clock
+    ends = np.cumsum(run_info["epoch_s"]) + run_info["init_s_incl_compile_and_warmup"]
+    return {e + 1: float(t) for e, t in enumerate(ends)}

@@ -145,22 +145,15 @@ def summarise_run(run_dir: str, fixed: dict, traced: list[str] = ()) -> list[dic
 
 
 def _epoch_clock(run_dir: str, rows: list[dict]) -> dict[int, float]:
-    """Epoch -> wall-clock seconds since the run started (init, compile and warm-up included):
-    the rows' clock, or for rows from before it, the run_info of a run never resumed."""
+    """Epoch -> wall-clock seconds since the run started (init, compile and warm-up included)."""
     from beag_jax.logs import epoch_clock
 
-    clock = epoch_clock(rows)
-    if clock:
-        return clock
     try:
         with open(os.path.join(run_dir, "run_info.json")) as f:
             info = json.load(f)
     except (OSError, ValueError):
-        return {}
-    if info.get("resumed") or "epoch_s" not in info:
-        return {}  # a resumed run's clock restarts: no honest time-to-threshold
-    clock = np.cumsum(info["epoch_s"]) + info["init_s_incl_compile_and_warmup"]
-    return {e + 1: float(t) for e, t in enumerate(clock)}
+        info = None
+    return epoch_clock(rows, info)
 
 
 def _first_epoch_at(rows: list[dict], threshold: float) -> int | None:

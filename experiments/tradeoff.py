@@ -94,12 +94,8 @@ def curves(run_dir: str):
     epochs = sorted({r["epoch"] for r in rows})
     steps = [np.mean([r["train/env_steps"] for r in rows if r["epoch"] == e]) for e in epochs]
     succ = [np.mean([r["eval/success"] for r in rows if r["epoch"] == e]) for e in epochs]
-    clock = epoch_clock(rows)
-    if all(e in clock for e in epochs):  # carried across resumes
-        wall = np.array([clock[e] for e in epochs])
-    else:  # rows from before the clock: a run of one process
-        wall = np.cumsum(info["epoch_s"][: len(epochs)]) + info["init_s_incl_compile_and_warmup"]
-    return np.array(steps), np.array(succ), wall, info
+    clock = epoch_clock(rows, info)
+    return np.array(steps), np.array(succ), np.array([clock[e] for e in epochs]), info
 
 
 def report(out: str) -> str:
