@@ -144,19 +144,19 @@ def _train(argv):
             raise SystemExit(f"--resume {resume!r}: no config.json there")
         meta = json.load(open(meta_path))
         cfg = config_from_dict(meta["config"])
-        try:
-            with _sigterm_as_interrupt():
-                res = train_run(cfg, resume, meta["seeds"], meta["base_seed"], resume=True,
-                                hparams=meta.get("hparams"), **_resume_kw(argv))
-        except ValueError as e:
-            raise SystemExit(f"error: {e}") from None
-        _report(res)
-        if res.interrupted:
-            raise SystemExit(130)
-        return
+        _train_and_report(lambda: train_run(cfg, resume, meta["seeds"], meta["base_seed"],
+                                            resume=True, hparams=meta.get("hparams"),
+                                            **_resume_kw(argv)))
+    else:
+        _train_and_report(lambda: train_run(args.config, args.out, args.seeds,
+                                            **_run_kw(args)))
+
+
+def _train_and_report(run):
+    """Train (a bad value: a one-line error), report, and exit 130 if it was interrupted."""
     try:
         with _sigterm_as_interrupt():
-            res = train_run(args.config, args.out, args.seeds, **_run_kw(args))
+            res = run()
     except ValueError as e:
         raise SystemExit(f"error: {e}") from None
     _report(res)
