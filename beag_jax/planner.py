@@ -23,9 +23,11 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
+from beag_jax import native
 from beag_jax.graph import DistanceFn, GraphState, costs_to_go
 
 ATTACH_RULES = ("interval", "radius")
+SHORTEST_PATH_KERNELS = ("auto", "sweeps", "native")
 
 STATUS_CLEAN = 0
 STATUS_RETRIES_REMOVED = 1
@@ -67,6 +69,17 @@ class PlannerConfig:
     wide_rows: int | None = None
     """See `dense_slots`. None = max_nodes // 8. If more nodes are wide, plain sweeps finish."""
 
+    shortest_path: str = "auto"
+    """The kernel under FindPath, same costs either way: 'sweeps' = `graph.costs_to_go`'s
+    Bellman-Ford sweeps (any backend); 'native' = the compiled CPU Dijkstra of
+    `beag_jax.native` (CPU only; it may choose another of several equally cheap routes);
+    'auto' = 'native' where the backend is CPU and the kernel builds, else 'sweeps'."""
+
+    def resolved_shortest_path(self) -> str:
+        if self.shortest_path != "auto":
+            return self.shortest_path
+        return "native" if jax.default_backend() == "cpu" and native.available() else "sweeps"
+
     def resolved_sweeps(self) -> int:
         if self.sweeps_per_check is not None:
             return self.sweeps_per_check
@@ -86,6 +99,21 @@ class PlannerConfig:
             raise ValueError(f"planner.dense_slots={self.dense_slots}; must be >= 1 or None")
         if self.wide_rows is not None and self.wide_rows < 0:
             raise ValueError(f"planner.wide_rows={self.wide_rows}; must be >= 0 or None")
+        if self.shortest_path not in SHORTEST_PATH_KERNELS:
+            raise ValueError(
+                f"planner.shortest_path={self.shortest_path!r}; allowed: {SHORTEST_PATH_KERNELS}"
+            )
+        if self.shortest_path == "native":
+            if jax.default_backend() != "cpu":
+                raise ValueError(
+                    "planner.shortest_path='native' runs on CPU only; the default backend is "
+                    f"{jax.default_backend()!r} (use 'auto' or 'sweeps')"
+                )
+            if not native.available():
+                raise ValueError(
+                    "planner.shortest_path='native' but the kernel cannot be built: "
+                    f"{native.why_unavailable()}"
+                )
         if self.sweeps_per_check is not None and self.sweeps_per_check < 1:
             raise ValueError(
                 f"planner.sweeps_per_check={self.sweeps_per_check}; must be >= 1 or None (auto)"
@@ -160,18 +188,22 @@ def make_find_path(
     """
     cfg.validate()
     sweeps = cfg.resolved_sweeps()
+    use_native = cfg.resolved_shortest_path() == "native"
 
     def find_path(gs: GraphState, start: jax.Array, goal: jax.Array, removed: jax.Array) -> Path:
         p = cfg.max_path_len
         penalty = node_penalty(cfg, gs, removed)
         d_s, d_g, d_direct = _attach(cfg, gs, start, goal, distance_fn)
         n, k = gs.pos.shape
-        to_goal, succ = costs_to_go(
-            gs.neighbors, gs.base_weight, d_g, sweeps,
-            dense_slots=cfg.dense_slots or 3**k - 1,
-            wide_rows=n // 8 if cfg.wide_rows is None else cfg.wide_rows,
-            entry_cost=penalty,
-        )
+        if use_native:
+            to_goal, succ = native.costs_to_go(gs.neighbors, gs.base_weight, d_g, penalty)
+        else:
+            to_goal, succ = costs_to_go(
+                gs.neighbors, gs.base_weight, d_g, sweeps,
+                dense_slots=cfg.dense_slots or 3**k - 1,
+                wide_rows=n // 8 if cfg.wide_rows is None else cfg.wide_rows,
+                entry_cost=penalty,
+            )
         through = d_s + penalty + to_goal  # phi(s) -> v (entering v) -> ... -> g
         first = jnp.argmin(through).astype(jnp.int32)
         best = through[first]

@@ -61,6 +61,8 @@ def main():
     ap.add_argument("--wall-gap", action="store_true",
                     help="also time FindPath across a wall of cut nodes through one refined "
                          "gap, with 0 wide rows, the default and plain sweeps")
+    ap.add_argument("--shortest-path", default="auto", choices=P.SHORTEST_PATH_KERNELS,
+                    help="PlannerConfig.shortest_path (auto = native on CPU where it builds)")
     ap.add_argument("--out", default=None)
     a = ap.parse_args()
     mlp = MLP((256, 256, 256), 1)
@@ -78,9 +80,12 @@ def main():
         gs = gs.replace(cut=gs.cut.at[n0 // 2].set(True))
         dense = a.dense_slots or None
         resolved = dense or 3**2 - 1  # the planner's default for a 2-D graph
-        layout = (dict(dense_slots="all") if resolved >= a.max_degree
-                  else dict(dense_slots=resolved, wide_rows=cap // 8))
-        fp_auto = P.make_find_path(P.PlannerConfig(direct_radius=1.0, dense_slots=dense),
+        kernel = P.PlannerConfig(shortest_path=a.shortest_path).resolved_shortest_path()
+        layout = (dict(shortest_path=kernel, dense_slots="-") if kernel == "native"
+                  else dict(shortest_path=kernel, dense_slots="all") if resolved >= a.max_degree
+                  else dict(shortest_path=kernel, dense_slots=resolved, wide_rows=cap // 8))
+        fp_auto = P.make_find_path(P.PlannerConfig(direct_radius=1.0, dense_slots=dense,
+                                                 shortest_path=a.shortest_path),
                                    G.euclidean_distance)
 
         def find_only_1(g, fp=fp_auto):
@@ -88,7 +93,7 @@ def main():
 
         for sweeps, s in itertools.product(a.sweeps, a.seeds):
             pcfg = P.PlannerConfig(direct_radius=1.0, sweeps_per_check=sweeps or None,
-                                   dense_slots=dense)
+                                   dense_slots=dense, shortest_path=a.shortest_path)
             fp_euc = P.make_find_path(pcfg, G.euclidean_distance)
             fp_mlp = P.make_find_path(pcfg, mlp_distance)
 
@@ -121,12 +126,15 @@ def main():
             for s, (dense_w, wide_w) in itertools.product(
                     a.seeds, [(None, 0), (None, None), (a.max_degree, None)]):
                 fp = P.make_find_path(P.PlannerConfig(direct_radius=1.0, dense_slots=dense_w,
-                                                      wide_rows=wide_w), G.euclidean_distance)
+                                                      wide_rows=wide_w,
+                                                      shortest_path=a.shortest_path),
+                                      G.euclidean_distance)
                 f = jax.jit(jax.vmap(lambda g, fp=fp: fp(g, start, goal, jnp.zeros(cap, bool))))
                 c, r, path = timed(f, jax.tree.map(lambda x: jnp.stack([x] * s), wg), repeats=5)
                 plain = dense_w is not None
                 rows.append(row(
                     "find_path_wall_gap", capacity=cap, nodes=int(wg.num_nodes), seeds=s,
+                    shortest_path=kernel,
                     max_degree=a.max_degree, wide_nodes=wide,
                     dense_slots="all" if plain else 8,
                     wide_rows="-" if plain else (cap // 8 if wide_w is None else wide_w),
@@ -159,24 +167,25 @@ def main():
                 h.add_weighted_edges_from((int(i), "goal", 1.0) for i in near_g)
                 return nx.shortest_path(h, "start", "goal", weight="weight")
 
-            # This CPU's speed drifts by up to 2x over minutes, so the three are timed
-            # interleaved, call by call, and each row carries the ratio from the same window.
+            # This CPU's speed drifts by up to 2x over minutes, so the four are timed in
+            # alternating blocks of 20 calls (each warm, as in a loop of queries), 15 rounds,
+            # and each row carries the ratio from the same window: the median over all calls.
             one = jax.jit(find_only_1)
             jax.block_until_ready(one(gs))
-            t_jax, t_nx, t_sp, t_rel = [], [], [], []
-            for _ in range(30):
-                t0 = time.perf_counter()
-                jax.block_until_ready(one(gs))
-                t1 = time.perf_counter()
-                nx.shortest_path(graph, src, dst, weight="weight")
-                t2 = time.perf_counter()
-                dijkstra(mat, directed=True, indices=src)
-                t3 = time.perf_counter()
-                released_query()
-                t_rel.append(time.perf_counter() - t3)
-                t_jax.append(t1 - t0)
-                t_nx.append(t2 - t1)
-                t_sp.append(t3 - t2)
+            calls = {
+                "jax": lambda: jax.block_until_ready(one(gs)),
+                "nx": lambda: nx.shortest_path(graph, src, dst, weight="weight"),
+                "sp": lambda: dijkstra(mat, directed=True, indices=src),
+                "rel": released_query,
+            }
+            times = {k: [] for k in calls}
+            for _ in range(15):
+                for k, call in calls.items():
+                    for _ in range(20):
+                        t0 = time.perf_counter()
+                        call()
+                        times[k].append(time.perf_counter() - t0)
+            t_jax, t_nx, t_sp, t_rel = times.values()
             jax_ms, nx_ms, sp_ms, rel_ms = (
                 float(np.median(t)) * 1e3 for t in (t_jax, t_nx, t_sp, t_rel))
             same = dict(capacity=cap, nodes=n0, seeds=1, max_degree=a.max_degree, **layout,

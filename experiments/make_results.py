@@ -149,6 +149,7 @@ def benchmark_tables() -> list[str]:
     # Rows written before a column existed ran what that column's default names.
     defaults_all = {"schedule": "traced", "dtype": "float32", "kernels_per_update": "-",
                 "share_eval": "-", "max_degree": 24, "dense_slots": "all",
+                "shortest_path": "sweeps",
                 "physics": "mjx.step", "max_geom_pairs_read": "-", "contacts_allocated": "-"}
 
     def table(title, name, keys, values, per_commit=False, missing=None):
@@ -189,27 +190,29 @@ def benchmark_tables() -> list[str]:
     table("Released-style PyTorch update on the same CPU:", "agent_update_torch_released",
           ["threads"], ["updates_per_s", "jax_over_torch"])
     table("FindPath alone (ms per batched call):", "find_path",
-          ["capacity", "nodes", "seeds", "sweeps_per_check", "max_degree", "dense_slots"],
+          ["capacity", "nodes", "seeds", "sweeps_per_check", "max_degree", "shortest_path",
+           "dense_slots"],
           ["run_ms"])
     table("FindPath + critic-sized weight refresh + refinement (ms):",
           "find_path_with_weights_and_refine",
-          ["capacity", "nodes", "seeds", "sweeps_per_check", "max_degree", "dense_slots"],
+          ["capacity", "nodes", "seeds", "sweeps_per_check", "max_degree", "shortest_path",
+           "dense_slots"],
           ["run_ms"])
     table("FindPath across a wall of cut nodes through one refined gap (ms; `--wall-gap`): the "
           "wide rows hold the old nodes' new edges, without them plain sweeps finish the job:",
-          "find_path_wall_gap", ["capacity", "nodes", "seeds", "wide_nodes", "dense_slots",
-                                 "wide_rows"], ["path_len", "run_ms"])
+          "find_path_wall_gap", ["capacity", "nodes", "seeds", "wide_nodes", "shortest_path",
+                                 "dense_slots", "wide_rows"], ["path_len", "run_ms"])
     table("networkx shortest_path on the same graph, timed interleaved with FindPath (ms):",
           "find_path_networkx",
-          ["capacity", "nodes", "max_degree", "dense_slots"],
+          ["capacity", "nodes", "max_degree", "shortest_path", "dense_slots"],
           ["run_ms", "find_path_ms_same_window", "networkx_over_find_path"])
     table("One released-code FindPath query (copy H, attach start and goal, networkx), timed "
           "interleaved with FindPath (ms):", "find_path_networkx_released_query",
-          ["capacity", "nodes", "max_degree", "dense_slots"],
+          ["capacity", "nodes", "max_degree", "shortest_path", "dense_slots"],
           ["run_ms", "find_path_ms_same_window", "released_query_over_find_path"])
     table("scipy dijkstra on the same graph, timed interleaved with FindPath (ms):",
           "find_path_scipy_dijkstra",
-          ["capacity", "nodes", "max_degree", "dense_slots"],
+          ["capacity", "nodes", "max_degree", "shortest_path", "dense_slots"],
           ["run_ms", "find_path_ms_same_window", "scipy_over_find_path"])
     table("Trainer programs' trace / lower / compile seconds (`bench_compile.py`, nothing run):",
           "train_compile", ["env", "seeds", "num_envs"],
