@@ -17,6 +17,7 @@ The released-code preset instead prices removed and cut nodes at a flat 1000 (`f
 from __future__ import annotations
 
 import dataclasses
+import functools
 from collections.abc import Callable
 from typing import NamedTuple
 
@@ -70,10 +71,12 @@ class PlannerConfig:
     """See `dense_slots`. None = max_nodes // 8. If more nodes are wide, plain sweeps finish."""
 
     shortest_path: str = "auto"
-    """The kernel under FindPath, same costs either way: 'sweeps' = `graph.costs_to_go`'s
-    Bellman-Ford sweeps (any backend); 'native' = the compiled CPU Dijkstra of
-    `beag_jax.native` (CPU only; it may choose another of several equally cheap routes);
-    'auto' = 'native' where the backend is CPU and the kernel builds, else 'sweeps'."""
+    """The search under FindPath: 'sweeps' = `graph.costs_to_go`'s Bellman-Ford sweeps
+    backwards from g (any backend); 'native' = `beag_jax.native.find_route`, a compiled
+    Dijkstra forwards from phi(s) that stops once g is settled (CPU only; the same optimum,
+    summed in another order, so costs agree to float32 rounding, and among equally cheap
+    routes it may pick another); 'auto' = 'native' where the backend is CPU and the kernel
+    builds, else 'sweeps'."""
 
     def resolved_shortest_path(self) -> str:
         if self.shortest_path != "auto":
@@ -139,43 +142,59 @@ def node_penalty(cfg: PlannerConfig, gs: GraphState, removed: jax.Array) -> jax.
     return jnp.where(gs.active, pen, jnp.inf)
 
 
+def _norm_2(x: jax.Array) -> jax.Array:
+    """Euclidean norm over the last axis, unrolled: K is 2 or 3, and XLA on CPU hands a
+    reduction over so short an axis to a library kernel that costs more than the arithmetic
+    (FindPath's attach step ran 2x slower)."""
+    return jnp.sqrt(sum(x[..., i] ** 2 for i in range(x.shape[-1])))
+
+
+def _norm_inf(x: jax.Array) -> jax.Array:
+    """L_inf norm over the last axis, unrolled (see `_norm_2`)."""
+    return functools.reduce(jnp.maximum, [jnp.abs(x[..., i]) for i in range(x.shape[-1])])
+
+
 def _attach(cfg, gs, start, goal, distance_fn):
-    """Start->node and node->goal edge costs (N,), and the direct start->goal cost ()."""
+    """Start->node and node->goal edge costs (N,), and the direct start->goal cost ().
+
+    Both ends are handled as one (2, N) batch and the learned distance runs once, on at most
+    `attach_candidates` nodes per end plus the direct pair: on CPU each separate small op
+    costs more than its arithmetic.
+    """
     n = gs.active.shape[0]
     m = min(cfg.attach_candidates, n)
+    ends = jnp.stack([start, goal])  # (2, K)
+    offset = gs.pos[None] - ends[:, None]  # (2, N, K)
+    gap = _norm_2(offset)
     if cfg.attach_rule == "interval":
-        near_s = jnp.max(jnp.abs(gs.pos - start), -1) <= gs.interval + 1e-6
-        near_g = jnp.max(jnp.abs(gs.pos - goal), -1) <= gs.interval + 1e-6
-        d_s = _sparse_distance(distance_fn, start, gs.pos, near_s & gs.active, m, True)
-        d_g = _sparse_distance(distance_fn, goal, gs.pos, near_g & gs.active, m, False)
-        direct_ok = jnp.max(jnp.abs(goal - start)) <= cfg.direct_radius
-        d_direct = distance_fn(start[None], goal[None])[0]
+        near = _norm_inf(offset) <= gs.interval + 1e-6
+        direct_ok = _norm_inf(goal - start) <= cfg.direct_radius
     else:
-        near_s = jnp.linalg.norm(gs.pos - start, axis=-1) < cfg.attach_radius
-        near_g = jnp.linalg.norm(gs.pos - goal, axis=-1) < cfg.attach_radius
-        d_s = d_g = jnp.full(gs.active.shape, cfg.attach_weight)
-        direct_ok = jnp.linalg.norm(goal - start) < cfg.attach_radius
-        d_direct = jnp.asarray(cfg.attach_weight, jnp.float32)
+        near = gap < cfg.attach_radius
+        direct_ok = _norm_2(goal - start) < cfg.attach_radius
+    near = near & gs.active
     # Fallback so that phi(s) and g always attach: the nearest active node.
-    far = jnp.where(gs.active, jnp.linalg.norm(gs.pos - start, axis=-1), jnp.inf)
-    near_s = jnp.where(jnp.any(near_s & gs.active), near_s, far <= jnp.min(far))
-    far_g = jnp.where(gs.active, jnp.linalg.norm(gs.pos - goal, axis=-1), jnp.inf)
-    near_g = jnp.where(jnp.any(near_g & gs.active), near_g, far_g <= jnp.min(far_g))
-    d_s = jnp.where(near_s & gs.active, jnp.maximum(d_s, 0.0), jnp.inf)
-    d_g = jnp.where(near_g & gs.active, jnp.maximum(d_g, 0.0), jnp.inf)
+    far = jnp.where(gs.active, gap, jnp.inf)
+    near = jnp.where(jnp.any(near, -1, keepdims=True), near,
+                     far <= jnp.min(far, -1, keepdims=True))
+    if cfg.attach_rule == "interval":
+        _, idx = jax.lax.top_k(-jnp.where(near, gap, jnp.inf), m)  # (2, m) nearest first
+        cand = gs.pos[idx]
+        k = ends.shape[-1]
+        d = distance_fn(
+            jnp.concatenate([jnp.broadcast_to(start, (m, k)), cand[1], start[None]]),
+            jnp.concatenate([cand[0], jnp.broadcast_to(goal, (m, k)), goal[None]]),
+        ).astype(jnp.float32)
+        d_ends = jnp.full((2, n), jnp.inf, jnp.float32).at[jnp.arange(2)[:, None], idx].set(
+            jnp.where(jnp.take_along_axis(near, idx, -1), d[:-1].reshape(2, m), jnp.inf)
+        )
+        d_direct = d[-1]
+    else:
+        d_ends = jnp.full((2, n), cfg.attach_weight, jnp.float32)
+        d_direct = jnp.asarray(cfg.attach_weight, jnp.float32)
+    d_ends = jnp.where(near, jnp.maximum(d_ends, 0.0), jnp.inf)
     d_direct = jnp.where(direct_ok, jnp.maximum(d_direct, 0.0), jnp.inf)
-    return d_s, d_g, d_direct
-
-
-def _sparse_distance(distance_fn, x, pos, mask, m, from_x):
-    """distance_fn between x and the (at most m nearest) masked nodes; inf elsewhere. (N,)"""
-    n = pos.shape[0]
-    gap = jnp.where(mask, jnp.linalg.norm(pos - x, axis=-1), jnp.inf)
-    _, idx = jax.lax.top_k(-gap, m)
-    xs = jnp.broadcast_to(x, (m, x.shape[-1]))
-    d = distance_fn(xs, pos[idx]) if from_x else distance_fn(pos[idx], xs)
-    d = jnp.where(jnp.isfinite(gap[idx]), d, jnp.inf)
-    return jnp.full(n, jnp.inf, jnp.float32).at[idx].set(d.astype(jnp.float32))
+    return d_ends[0], d_ends[1], d_direct
 
 
 def make_find_path(
@@ -194,34 +213,18 @@ def make_find_path(
         p = cfg.max_path_len
         penalty = node_penalty(cfg, gs, removed)
         d_s, d_g, d_direct = _attach(cfg, gs, start, goal, distance_fn)
-        n, k = gs.pos.shape
+        start_cost = d_s + penalty  # phi(s) -> v, entering v
         if use_native:
-            to_goal, succ = native.costs_to_go(gs.neighbors, gs.base_weight, d_g, penalty)
-        else:
-            to_goal, succ = costs_to_go(
-                gs.neighbors, gs.base_weight, d_g, sweeps,
-                dense_slots=cfg.dense_slots or 3**k - 1,
-                wide_rows=n // 8 if cfg.wide_rows is None else cfg.wide_rows,
-                entry_cost=penalty,
+            nodes, length, best = native.find_route(
+                gs.neighbors, gs.base_weight, start_cost, d_g, penalty, p
             )
-        through = d_s + penalty + to_goal  # phi(s) -> v (entering v) -> ... -> g
-        first = jnp.argmin(through).astype(jnp.int32)
-        best = through[first]
+        else:
+            nodes, length, best = _route_by_sweeps(cfg, gs, start_cost, d_g, penalty, sweeps)
         use_direct = d_direct <= best
         cost = jnp.minimum(best, d_direct)
-
-        # Walk successors forward from `first`; the first P nodes are kept.
-        def body(carry):
-            node, i, nodes = carry
-            return succ[node], i + 1, nodes.at[i].set(node)
-
-        def cond(carry):
-            return (carry[0] >= 0) & (carry[1] < p)
-
-        first = jnp.where(use_direct | ~jnp.isfinite(cost), -1, first)
-        _, length, nodes = jax.lax.while_loop(
-            cond, body, (first, jnp.int32(0), jnp.full(p, -1, jnp.int32))
-        )
+        keep = ~use_direct & jnp.isfinite(cost)
+        nodes = jnp.where(keep, nodes, -1)
+        length = jnp.where(keep, length, 0)
         in_path = jnp.arange(p) < length
         waypoints = jnp.where(in_path[:, None], gs.pos[jnp.maximum(nodes, 0)], goal[None, :])
         if cfg.flat_penalty is not None:
@@ -235,6 +238,35 @@ def make_find_path(
         return Path(nodes, waypoints, length, cost, status.astype(jnp.int32))
 
     return find_path
+
+
+def _route_by_sweeps(cfg, gs, start_cost, goal_cost, penalty, sweeps):
+    """FindPath's route by `graph.costs_to_go`: every node's cost to g, then the successor
+    chain from the cheapest node attached to phi(s), its first P nodes kept."""
+    n, k = gs.pos.shape
+    p = cfg.max_path_len
+    to_goal, succ = costs_to_go(
+        gs.neighbors, gs.base_weight, goal_cost, sweeps,
+        dense_slots=cfg.dense_slots or 3**k - 1,
+        wide_rows=n // 8 if cfg.wide_rows is None else cfg.wide_rows,
+        entry_cost=penalty,
+    )
+    through = start_cost + to_goal  # phi(s) -> v (entering v) -> ... -> g
+    first = jnp.argmin(through).astype(jnp.int32)
+    best = through[first]
+
+    def body(carry):
+        node, i, nodes = carry
+        return succ[node], i + 1, nodes.at[i].set(node)
+
+    def cond(carry):
+        return (carry[0] >= 0) & (carry[1] < p)
+
+    first = jnp.where(jnp.isfinite(best), first, -1)
+    _, length, nodes = jax.lax.while_loop(
+        cond, body, (first, jnp.int32(0), jnp.full(p, -1, jnp.int32))
+    )
+    return nodes, length, best
 
 
 def make_plan_with_refinement(

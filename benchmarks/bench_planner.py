@@ -189,7 +189,7 @@ def main():
             jax_ms, nx_ms, sp_ms, rel_ms = (
                 float(np.median(t)) * 1e3 for t in (t_jax, t_nx, t_sp, t_rel))
             same = dict(capacity=cap, nodes=n0, seeds=1, max_degree=a.max_degree, **layout,
-                        find_path_ms_same_window=round(jax_ms, 3))
+                        timing="blocks", find_path_ms_same_window=round(jax_ms, 3))
             rows.append(row("find_path_networkx", **same, run_ms=round(nx_ms, 3),
                             networkx_over_find_path=round(nx_ms / jax_ms, 2)))
             rows.append(row("find_path_scipy_dijkstra", **same, run_ms=round(sp_ms, 3),

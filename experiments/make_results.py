@@ -137,6 +137,10 @@ def summarize(run_dir: str) -> str:
     return "\n".join(lines)
 
 
+TIMING = ("timing: 'calls' = the two interleaved call by call, cold caches included; "
+          "'blocks' = alternating warm blocks of 20 calls, medians")
+
+
 def benchmark_tables() -> list[str]:
     """Key benchmark rows (benchmarks/rows*.jsonl) as tables, card named per row."""
     rows = []
@@ -149,7 +153,7 @@ def benchmark_tables() -> list[str]:
     # Rows written before a column existed ran what that column's default names.
     defaults_all = {"schedule": "traced", "dtype": "float32", "kernels_per_update": "-",
                 "share_eval": "-", "max_degree": 24, "dense_slots": "all",
-                "shortest_path": "sweeps",
+                "shortest_path": "sweeps", "timing": "calls",
                 "physics": "mjx.step", "max_geom_pairs_read": "-", "contacts_allocated": "-"}
 
     def table(title, name, keys, values, per_commit=False, missing=None):
@@ -202,17 +206,18 @@ def benchmark_tables() -> list[str]:
           "wide rows hold the old nodes' new edges, without them plain sweeps finish the job:",
           "find_path_wall_gap", ["capacity", "nodes", "seeds", "wide_nodes", "shortest_path",
                                  "dense_slots", "wide_rows"], ["path_len", "run_ms"])
-    table("networkx shortest_path on the same graph, timed interleaved with FindPath (ms):",
+    table("networkx shortest_path on the same graph, timed beside FindPath in the same window "
+          f"(ms; {TIMING}):",
           "find_path_networkx",
-          ["capacity", "nodes", "max_degree", "shortest_path", "dense_slots"],
+          ["capacity", "nodes", "max_degree", "shortest_path", "dense_slots", "timing"],
           ["run_ms", "find_path_ms_same_window", "networkx_over_find_path"])
     table("One released-code FindPath query (copy H, attach start and goal, networkx), timed "
-          "interleaved with FindPath (ms):", "find_path_networkx_released_query",
-          ["capacity", "nodes", "max_degree", "shortest_path", "dense_slots"],
+          f"beside FindPath (ms; {TIMING}):", "find_path_networkx_released_query",
+          ["capacity", "nodes", "max_degree", "shortest_path", "dense_slots", "timing"],
           ["run_ms", "find_path_ms_same_window", "released_query_over_find_path"])
-    table("scipy dijkstra on the same graph, timed interleaved with FindPath (ms):",
+    table(f"scipy dijkstra on the same graph, timed beside FindPath (ms; {TIMING}):",
           "find_path_scipy_dijkstra",
-          ["capacity", "nodes", "max_degree", "shortest_path", "dense_slots"],
+          ["capacity", "nodes", "max_degree", "shortest_path", "dense_slots", "timing"],
           ["run_ms", "find_path_ms_same_window", "scipy_over_find_path"])
     table("Trainer programs' trace / lower / compile seconds (`bench_compile.py`, nothing run):",
           "train_compile", ["env", "seeds", "num_envs"],

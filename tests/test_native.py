@@ -1,28 +1,24 @@
-"""The compiled CPU shortest-path kernel (`beag_jax.native`): scipy's answers, the sweeps'
-costs bitwise, vmap, FindPath through it, and a clear error where it cannot be built."""
+"""The compiled CPU route kernel (`beag_jax.native.find_route`): scipy's and the sweeps'
+optimum, vmap, truncation to P slots, FindPath through it, and clear errors."""
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+import scipy.sparse as sp
 from hypothesis import given, settings
+from scipy.sparse.csgraph import dijkstra
 
 from beag_jax import graph as G
 from beag_jax import native
 from beag_jax import planner as P
-from tests.test_graph import (
-    PAD_D,
-    PAD_N,
-    RANDOM_GRAPHS,
-    _check_costs_to_go,
-    _ctg_jit,
-    _padded_random_graph,
-)
+from tests.test_graph import PAD_D, PAD_N, RANDOM_GRAPHS, _ctg_jit, _padded_random_graph
 
 pytestmark = pytest.mark.skipif(
     not native.available(), reason=f"native kernel unavailable: {native.why_unavailable()}"
 )
-_native_jit = jax.jit(native.costs_to_go)
+P_LEN = 8
+_route_jit = jax.jit(native.find_route, static_argnums=5)
 
 
 def _random_case(seed, n, d, p_edge, zero_frac):
@@ -30,38 +26,97 @@ def _random_case(seed, n, d, p_edge, zero_frac):
     if seed % 2:  # edges anywhere in a row, not packed at the front
         order = np.argsort(rng.random((PAD_N, PAD_D)), axis=1)
         nb, wt = np.take_along_axis(nb, order, 1), np.take_along_axis(wt, order, 1)
-    ex = np.full(PAD_N, np.inf, np.float32)
-    ex[:n] = np.where(rng.random(n) < 0.3, rng.uniform(0, 5, n), np.inf)
+
+    def some_nodes(p):
+        x = np.full(PAD_N, np.inf, np.float32)
+        x[:n] = np.where(rng.random(n) < p, rng.uniform(0, 5, n), np.inf)
+        return x
+
     u = rng.random(PAD_N)
     entry = np.where(u < 0.5, 0.0, np.where(u < 0.9, rng.uniform(0, 3, PAD_N), np.inf))
-    return n, nb, wt, ex, entry.astype(np.float32)
+    return n, nb, wt, some_nodes(0.15), some_nodes(0.15), entry.astype(np.float32)
+
+
+def _scipy_route_cost(n, nb, wt, start_cost, goal_cost, entry):
+    """The route problem as one scipy query: super-source n -> v at start_cost(v), every edge
+    u -> v at w + entry(v), v -> super-sink n + 1 at goal_cost(v)."""
+    m = n + 2
+    dense = np.full((m, m), np.inf)
+    for u in range(n):
+        for j in range(PAD_D):
+            v = nb[u, j]
+            if v >= 0:
+                dense[u, v] = min(dense[u, v], float(wt[u, j]) + float(entry[v]))
+    dense[n, :n] = start_cost[:n]
+    dense[:n, n + 1] = goal_cost[:n]
+    r, c = np.nonzero(np.isfinite(dense))
+    mat = sp.csr_matrix((dense[r, c], (r, c)), shape=(m, m))
+    return dijkstra(mat, directed=True, indices=n)[n + 1]
+
+
+def _route_cost(nodes, length, nb, wt, start_cost, goal_cost, entry):
+    """The cost of a returned route, edge by edge (it must be a chain of real edges)."""
+    nodes = [int(v) for v in nodes[:length]]
+    total = float(start_cost[nodes[0]])
+    for a, b in zip(nodes, nodes[1:], strict=False):
+        steps = [float(wt[a, j]) for j in range(PAD_D) if nb[a, j] == b]
+        assert steps, f"{a} -> {b} is not an edge"
+        total += min(steps) + float(entry[b])
+    return total + float(goal_cost[nodes[-1]])
 
 
 @settings(max_examples=80, deadline=None)
 @given(**RANDOM_GRAPHS)
-def test_native_agrees_with_scipy_and_has_the_sweeps_costs_bitwise(seed, n, d, p_edge,
-                                                                    zero_frac):
-    n, nb, wt, ex, entry = _random_case(seed, n, d, p_edge, zero_frac)
-    args = jnp.asarray(nb), jnp.asarray(wt), jnp.asarray(ex)
-    cost, succ = _native_jit(*args, jnp.asarray(entry))
-    sweep_cost, _ = _ctg_jit(*args, 1, None, 0, jnp.asarray(entry))
-    np.testing.assert_array_equal(cost, sweep_cost)
-    priced = np.where(nb >= 0, wt + entry[np.maximum(nb, 0)], np.inf).astype(np.float32)
-    _check_costs_to_go(n, PAD_D, nb[:n], priced[:n], nb, priced, ex[:n], cost, succ)
+def test_find_route_agrees_with_scipy_and_the_sweeps(seed, n, d, p_edge, zero_frac):
+    n, nb, wt, start_cost, goal_cost, entry = _random_case(seed, n, d, p_edge, zero_frac)
+    nodes, length, cost = (np.asarray(x) for x in _route_jit(
+        jnp.asarray(nb), jnp.asarray(wt), jnp.asarray(start_cost), jnp.asarray(goal_cost),
+        jnp.asarray(entry), P_LEN))
+    ref = _scipy_route_cost(n, nb, wt, start_cost, goal_cost, entry)
+    np.testing.assert_allclose(cost, ref, rtol=1e-5, atol=1e-4)
+    # The sweeps on the same problem: the same optimum.
+    to_goal, _ = _ctg_jit(jnp.asarray(nb), jnp.asarray(wt), jnp.asarray(goal_cost), 1, None, 0,
+                          jnp.asarray(entry))
+    np.testing.assert_allclose(cost, np.min(start_cost + np.asarray(to_goal)), rtol=1e-5,
+                               atol=1e-4)
+    if not np.isfinite(ref):
+        assert length == 0 and np.all(nodes == -1)
+        return
+    assert 1 <= length <= P_LEN and np.all(nodes[length:] == -1)
+    if length < P_LEN:  # the whole route came back: it costs what was claimed
+        np.testing.assert_allclose(_route_cost(nodes, length, nb, wt, start_cost, goal_cost,
+                                               entry), cost, rtol=1e-5, atol=1e-4)
 
 
-def test_native_under_vmap_with_a_shared_graph():
-    """A batch of targets over one unbatched graph (the trainer's case: many envs, one graph
-    per seed) solves each row as if alone."""
-    cases = [_random_case(s, 40, 5, 0.6, 0.3) for s in range(5)]
-    nb, wt = jnp.asarray(cases[0][1]), jnp.asarray(cases[0][2])
-    ex = jnp.asarray(np.stack([c[3] for c in cases]))
-    entry = jnp.asarray(cases[0][4])
-    cost, succ = jax.jit(jax.vmap(native.costs_to_go, (None, None, 0, None)))(nb, wt, ex, entry)
-    for i in range(5):
-        c1, s1 = _native_jit(nb, wt, ex[i], entry)
-        np.testing.assert_array_equal(cost[i], c1)
-        np.testing.assert_array_equal(succ[i], s1)
+def test_find_route_under_vmap_with_a_shared_graph():
+    """Many start/goal pairs over one unbatched graph (the trainer's case: many envs, one
+    graph per seed): each solved as if alone."""
+    cases = [_random_case(s, 40, 5, 0.6, 0.3) for s in range(6)]
+    nb, wt, entry = (jnp.asarray(cases[0][i]) for i in (1, 2, 5))
+    starts = jnp.asarray(np.stack([c[3] for c in cases]))
+    goals = jnp.asarray(np.stack([c[4] for c in cases]))
+    batched = jax.jit(jax.vmap(native.find_route, (None, None, 0, 0, None, None)),
+                      static_argnums=5)(nb, wt, starts, goals, entry, P_LEN)
+    for i in range(6):
+        alone = _route_jit(nb, wt, starts[i], goals[i], entry, P_LEN)
+        for x, y in zip(batched, alone, strict=True):
+            np.testing.assert_array_equal(x[i], y)
+
+
+def test_find_route_keeps_the_first_nodes_of_a_long_route():
+    """A 1-D chain 0 -> 1 -> ... -> 19: P = 8 slots hold the 8 nodes nearest phi(s)."""
+    n = 20
+    nb = -np.ones((n, 2), np.int32)
+    nb[:-1, 0] = np.arange(1, n)
+    wt = np.where(nb >= 0, 1.0, np.inf).astype(np.float32)
+    start = np.full(n, np.inf, np.float32)
+    start[0] = 0.5
+    goal = np.full(n, np.inf, np.float32)
+    goal[-1] = 0.25
+    nodes, length, cost = _route_jit(jnp.asarray(nb), jnp.asarray(wt), jnp.asarray(start),
+                                     jnp.asarray(goal), jnp.zeros(n), P_LEN)
+    np.testing.assert_array_equal(nodes, np.arange(P_LEN))
+    assert int(length) == P_LEN and float(cost) == 0.5 + 19 + 0.25
 
 
 def test_find_path_native_and_sweeps_agree_across_a_wall():
@@ -109,8 +164,10 @@ def test_planner_auto_uses_native_on_cpu():
 
 
 def test_kernel_rejects_inconsistent_shapes_before_tracing():
-    nb = jnp.zeros((4, 2), jnp.int32)
+    nb, x = jnp.zeros((4, 2), jnp.int32), jnp.zeros(4)
     with pytest.raises(ValueError, match=r"weights.*\(4, 3\).*\(4, 2\)"):
-        native.costs_to_go(nb, jnp.zeros((4, 3)), jnp.zeros(4), jnp.zeros(4))
+        native.find_route(nb, jnp.zeros((4, 3)), x, x, x, 8)
     with pytest.raises(ValueError, match=r"entry_cost.*\(5,\)"):
-        native.costs_to_go(nb, jnp.zeros((4, 2)), jnp.zeros(4), jnp.zeros(5))
+        native.find_route(nb, jnp.zeros((4, 2)), x, x, jnp.zeros(5), 8)
+    with pytest.raises(ValueError, match="max_len=0"):
+        native.find_route(nb, jnp.zeros((4, 2)), x, x, x, 0)

@@ -1,16 +1,20 @@
 """FindPath (Algorithm 5) and the oracle-driven BEAG planner on the U and Bottleneck layouts."""
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
 from beag_jax import graph as G
+from beag_jax import native
 from beag_jax import oracle as O
 from beag_jax import planner as P
 from envs.layouts import LAYOUTS
 
 LO, HI = np.array([-4.0, -4.0]), np.array([20.0, 20.0])
+NOT_REMOVED = np.zeros(128, bool)  # H' empty
 
 
 @pytest.fixture(scope="module")
@@ -19,14 +23,22 @@ def grid():
     return cfg, G.init_graph(cfg, LO, HI)
 
 
-def _find(cfg=None):
-    cfg = cfg or P.PlannerConfig(direct_radius=4.0)
+@pytest.fixture(params=["native", "sweeps"])
+def kernel(request):
+    """FindPath's two searches (`planner.shortest_path`); 'native' needs a C++ compiler."""
+    if request.param == "native" and not native.available():
+        pytest.skip(f"native kernel unavailable: {native.why_unavailable()}")
+    return request.param
+
+
+def _find(cfg=None, kernel="auto"):
+    cfg = dataclasses.replace(cfg or P.PlannerConfig(direct_radius=4.0), shortest_path=kernel)
     return jax.jit(P.make_find_path(cfg, G.euclidean_distance))
 
 
-def test_path_is_padded_and_starts_next_to_phi_s(grid):
+def test_path_is_padded_and_starts_next_to_phi_s(grid, kernel):
     _, gs = grid
-    path = _find()(gs, jnp.array([0.0, 0.0]), jnp.array([16.0, 16.0]), jnp.zeros(128, bool))
+    path = _find(kernel=kernel)(gs, jnp.array([0.0, 0.0]), jnp.array([16.0, 16.0]), NOT_REMOVED)
     n = int(path.length)
     assert int(path.status) == P.STATUS_CLEAN and 0 < n < 64
     wp = np.asarray(path.waypoints)
@@ -37,52 +49,63 @@ def test_path_is_padded_and_starts_next_to_phi_s(grid):
     assert np.isclose(float(path.cost), 16 * np.sqrt(2), rtol=1e-5)  # the diagonal
 
 
-def test_direct_edge_when_goal_is_close(grid):
+def test_direct_edge_when_goal_is_close(grid, kernel):
     _, gs = grid
-    path = _find()(gs, jnp.array([1.0, 1.0]), jnp.array([2.0, 3.0]), jnp.zeros(128, bool))
+    path = _find(kernel=kernel)(gs, jnp.array([1.0, 1.0]), jnp.array([2.0, 3.0]), NOT_REMOVED)
     assert int(path.length) == 0 and np.isclose(float(path.cost), np.sqrt(5.0))
 
 
-def test_tiers_removed_then_cut(grid):
+def test_tiers_removed_then_cut(grid, kernel):
     _, gs = grid
     start, goal = jnp.array([0.0, 0.0]), jnp.array([16.0, 16.0])
     # Wall off the goal by removing every node in the column x = 12 for this episode ...
     col = np.nonzero(np.isclose(np.asarray(gs.pos)[:, 0], 12.0) & np.asarray(gs.active))[0]
     removed = jnp.zeros(128, bool).at[col].set(True)
-    path = _find()(gs, start, goal, removed)
+    path = _find(kernel=kernel)(gs, start, goal, removed)
     assert int(path.status) == P.STATUS_RETRIES_REMOVED
     # ... or cutting it for good: no path avoids V_u.
     cut = gs.replace(cut=gs.cut.at[col].set(True))
-    path = _find()(cut, start, goal, jnp.zeros(128, bool))
+    path = _find(kernel=kernel)(cut, start, goal, NOT_REMOVED)
     assert int(path.status) == P.STATUS_NEEDS_CUT
     nodes = np.asarray(path.nodes)[: int(path.length)]
     assert np.sum(np.isin(nodes, col)) == 1  # fallback crosses the fewest cut nodes
     # Cut nodes elsewhere do not matter.
     other = gs.replace(cut=gs.cut.at[0].set(True))
-    assert int(_find()(other, start, goal, jnp.zeros(128, bool)).status) == P.STATUS_CLEAN
+    assert int(_find(kernel=kernel)(other, start, goal, NOT_REMOVED).status) == P.STATUS_CLEAN
 
 
-def test_released_preset_radius_attach_and_flat_penalty(grid):
+def test_released_preset_radius_attach_and_flat_penalty(grid, kernel):
     _, gs = grid
     cfg = P.PlannerConfig(attach_rule="radius", attach_radius=2.0, flat_penalty=1000.0)
     gs_c = gs.replace(base_weight=jnp.where(gs.neighbors >= 0, 2.0, jnp.inf))
-    path = _find(cfg)(gs_c, jnp.array([0.5, 0.0]), jnp.array([16.0, 16.0]),
-                      jnp.zeros(128, bool))
+    path = _find(cfg, kernel)(gs_c, jnp.array([0.5, 0.0]), jnp.array([16.0, 16.0]),
+                      NOT_REMOVED)
     # start attaches to (0, 0) at weight 1; 4 diagonal hops of 2; goal node (16, 16) -> g: 1.
     assert np.isclose(float(path.cost), 1 + 4 * 2 + 1)
     cut = gs_c.replace(cut=gs_c.cut.at[jnp.arange(36)].set(True))
-    path = _find(cfg)(cut, jnp.array([0.5, 0.0]), jnp.array([16.0, 16.0]),
-                      jnp.zeros(128, bool))
+    path = _find(cfg, kernel)(cut, jnp.array([0.5, 0.0]), jnp.array([16.0, 16.0]),
+                      NOT_REMOVED)
     assert float(path.cost) >= 1000 and int(path.status) == P.STATUS_RETRIES_REMOVED
 
 
-def test_long_paths_keep_their_first_nodes(grid):
+def test_long_paths_keep_their_first_nodes(grid, kernel):
     _, gs = grid
     cfg = P.PlannerConfig(max_path_len=2, direct_radius=4.0)
-    full = _find()(gs, jnp.array([0.0, 0.0]), jnp.array([16.0, 16.0]), jnp.zeros(128, bool))
-    short = _find(cfg)(gs, jnp.array([0.0, 0.0]), jnp.array([16.0, 16.0]), jnp.zeros(128, bool))
+    full = _find(kernel=kernel)(gs, jnp.array([0.0, 0.0]), jnp.array([16.0, 16.0]), NOT_REMOVED)
+    short = _find(cfg, kernel)(gs, jnp.array([0.0, 0.0]), jnp.array([16.0, 16.0]), NOT_REMOVED)
     assert int(short.length) == 2
     np.testing.assert_array_equal(short.nodes, full.nodes[:2])
+
+
+def test_phi_s_outside_every_interval_attaches_to_the_nearest_node(grid, kernel):
+    """The interval rule's fallback: an end that no node's interval covers (here phi(s) far
+    outside the goal box) still attaches, to the nearest node, priced by the distance."""
+    _, gs = grid
+    start, goal = jnp.array([-30.0, -4.0]), jnp.array([16.0, -4.0])
+    path = _find(kernel=kernel)(gs, start, goal, NOT_REMOVED)
+    assert int(path.status) == P.STATUS_CLEAN and int(path.length) > 0
+    np.testing.assert_allclose(path.waypoints[0], [-4.0, -4.0])
+    np.testing.assert_allclose(float(path.cost), 26.0 + 20.0, rtol=1e-6)
 
 
 def test_find_path_vmaps_over_seeds_and_envs(grid):
@@ -92,9 +115,9 @@ def test_find_path_vmaps_over_seeds_and_envs(grid):
     starts = jnp.array([[0.0, 0.0], [16.0, 0.0], [8.0, 16.0]])
     goal = jnp.array([0.0, 16.0])
     batched = jax.jit(jax.vmap(fp, in_axes=(0, 0, None, None)))(
-        graphs, starts, goal, jnp.zeros(128, bool))
+        graphs, starts, goal, NOT_REMOVED)
     for i in range(3):
-        single = fp(gs, starts[i], goal, jnp.zeros(128, bool))
+        single = fp(gs, starts[i], goal, NOT_REMOVED)
         np.testing.assert_array_equal(batched.nodes[i], single.nodes)
 
 

@@ -1,14 +1,13 @@
-"""A compiled CPU kernel for the planner's shortest paths, called through `jax.ffi`.
+"""A compiled CPU kernel for FindPath's shortest path, called through `jax.ffi`.
 
 On CPU, XLA runs the Bellman-Ford sweeps of `graph.costs_to_go` as one vector loop per sweep,
-and a grid needs about its diameter in sweeps; a heap-based Dijkstra over the same arrays does
-the job in O(E log N), several times faster at 1,024 nodes (benchmarks/bench_planner.py). The
-kernel (`costs_to_go.cc`) is compiled on first use with the C++ compiler on PATH (`$CXX`, else
-`c++`) against the XLA FFI headers that jaxlib ships, and cached under
-`$BEAG_JAX_CACHE` (default `~/.cache/beag_jax`), keyed by the source, jaxlib's version and the
-compiler, so it builds once per machine (about 4 s). Where it cannot be built, `available()`
-is False and says why; the planner's `shortest_path="auto"` then uses the sweeps, which give
-the same costs on every backend.
+and a grid needs about its diameter in sweeps, each over every slot of every node. A heap-based
+Dijkstra from phi(s) that stops once g is settled does a fraction of that work
+(benchmarks/bench_planner.py). The kernel (`find_route.cc`) is compiled on first use with the
+C++ compiler on PATH (`$CXX`, else `c++`) against the XLA FFI headers that jaxlib ships, and
+cached under `$BEAG_JAX_CACHE` (default `~/.cache/beag_jax`), keyed by the source, jaxlib's
+version and the compiler, so it builds once per machine (about 4 s). Where it cannot be built,
+`available()` is False and says why; the planner's `shortest_path="auto"` then uses the sweeps.
 """
 
 from __future__ import annotations
@@ -25,8 +24,8 @@ from pathlib import Path
 import jax
 import jax.numpy as jnp
 
-_SOURCE = Path(__file__).with_name("costs_to_go.cc")
-_TARGET = "beag_costs_to_go"
+_SOURCE = Path(__file__).with_name("find_route.cc")
+_TARGET = "beag_find_route"
 
 
 def _cache_dir() -> Path:
@@ -49,7 +48,7 @@ def _build() -> Path:
     key = hashlib.sha256(
         _SOURCE.read_bytes() + jaxlib.__version__.encode() + " ".join(cxx).encode()
     ).hexdigest()[:16]
-    lib = _cache_dir() / f"costs_to_go_{key}.so"
+    lib = _cache_dir() / f"find_route_{key}.so"
     if lib.exists():
         return lib
     lib.parent.mkdir(parents=True, exist_ok=True)
@@ -75,7 +74,7 @@ def _load() -> str | None:
     try:
         handle = ctypes.cdll.LoadLibrary(str(_build()))
         jax.ffi.register_ffi_target(
-            _TARGET, jax.ffi.pycapsule(handle.BeagCostsToGo), platform="cpu"
+            _TARGET, jax.ffi.pycapsule(handle.BeagFindRoute), platform="cpu"
         )
     except (RuntimeError, OSError, AttributeError) as e:
         return str(e)
@@ -92,32 +91,51 @@ def why_unavailable() -> str | None:
     return _load()
 
 
-def costs_to_go(
-    neighbors: jax.Array, weights: jax.Array, exit_cost: jax.Array, entry_cost: jax.Array
-) -> tuple[jax.Array, jax.Array]:
-    """`graph.costs_to_go` by one multi-target Dijkstra on the reversed graph (CPU only).
+def find_route(
+    neighbors: jax.Array,
+    weights: jax.Array,
+    start_cost: jax.Array,
+    goal_cost: jax.Array,
+    entry_cost: jax.Array,
+    max_len: int,
+) -> tuple[jax.Array, jax.Array, jax.Array]:
+    """The cheapest route phi(s) -> v_1 -> ... -> v_n -> g on a padded graph (CPU only).
 
-    Same arguments and costs (bitwise: float32 sums in the sweeps' order); `succ` may pick a
-    different node among equally cheap ones (the first finalised), and is acyclic likewise.
-    Works under jit and vmap (each graph of a batch is solved in turn).
+    Its cost is start_cost(v_1) + sum_i [weights(v_i -> v_i+1) + entry_cost(v_i+1)] +
+    goal_cost(v_n): the problem FindPath hands `graph.costs_to_go`, solved forwards from phi(s).
+    Costs agree with the sweeps' to float32 rounding (the same sums in another order); among
+    equally cheap routes either may be returned.
+
+    Args:
+      neighbors: (N, D) int32, -1 = no edge. weights: (N, D) float32, >= 0, inf = no edge.
+      start_cost, goal_cost, entry_cost: (N,) float32, >= 0; inf = not attached / not
+        enterable.
+      max_len: static, the waypoint slots P.
+
+    Returns:
+      nodes (P,) int32 (the route's first P nodes, then -1), length () int32 (min(n, P)) and
+      cost () float32 (inf where g is unreachable, with length 0). Works under jit and vmap.
     """
     if neighbors.ndim != 2 or weights.shape != neighbors.shape:
         raise ValueError(
-            f"costs_to_go: weights {weights.shape} must match neighbors {neighbors.shape} (N, D)"
+            f"find_route: weights {weights.shape} must match neighbors {neighbors.shape} (N, D)"
         )
-    for name, x in (("exit_cost", exit_cost), ("entry_cost", entry_cost)):
+    for name, x in (("start_cost", start_cost), ("goal_cost", goal_cost),
+                    ("entry_cost", entry_cost)):
         if x.shape != neighbors.shape[:1]:
-            raise ValueError(f"costs_to_go: {name} {x.shape} must be ({neighbors.shape[0]},)")
+            raise ValueError(f"find_route: {name} {x.shape} must be ({neighbors.shape[0]},)")
+    if max_len < 1:
+        raise ValueError(f"find_route: max_len={max_len}; must be >= 1")
     why = _load()
     if why is not None:
         raise RuntimeError(f"the native shortest-path kernel is unavailable: {why}")
     out = (
-        jax.ShapeDtypeStruct(exit_cost.shape, jnp.float32),
-        jax.ShapeDtypeStruct(exit_cost.shape, jnp.int32),
+        jax.ShapeDtypeStruct((max_len,), jnp.int32),
+        jax.ShapeDtypeStruct((), jnp.int32),
+        jax.ShapeDtypeStruct((), jnp.float32),
     )
+    f32 = jnp.float32
     return jax.ffi.ffi_call(_TARGET, out, vmap_method="broadcast_all")(
-        neighbors.astype(jnp.int32),
-        weights.astype(jnp.float32),
-        exit_cost.astype(jnp.float32),
-        entry_cost.astype(jnp.float32),
+        neighbors.astype(jnp.int32), weights.astype(f32), start_cost.astype(f32),
+        goal_cost.astype(f32), entry_cost.astype(f32),
     )
