@@ -41,7 +41,8 @@ def device_kind() -> str:
 
 def row(name: str, **fields) -> dict:
     r = {"name": name, "device_kind": device_kind(), "num_devices": jax.device_count(),
-         **versions(), "git_sha": git_sha(), "time": time.strftime("%Y-%m-%dT%H:%M:%S")}
+         **versions(), "git_sha": git_sha(), "time": time.strftime("%Y-%m-%dT%H:%M:%S"),
+         "xla_flags": os.environ.get("XLA_FLAGS", "")}
     r.update(fields)
     return r
 

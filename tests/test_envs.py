@@ -360,8 +360,9 @@ def test_euler_option_keeps_the_ants_gait_close_to_rk4(ant_rk4):
     assert abs(covered["Euler"] - covered["RK4"]) <= 0.25 * covered["RK4"], covered
 
 
-def _python(code: str, xla_flags: str | None) -> subprocess.CompletedProcess:
-    env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
+def _python(code: str, xla_flags: str | None, **extra_env) -> subprocess.CompletedProcess:
+    env = {k: v for k, v in os.environ.items()
+           if k not in ("XLA_FLAGS", xla_cpu.KEEP_DEFAULTS)} | extra_env
     if xla_flags is not None:
         env["XLA_FLAGS"] = xla_flags
     return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
@@ -369,19 +370,23 @@ def _python(code: str, xla_flags: str | None) -> subprocess.CompletedProcess:
 
 
 @pytest.mark.skipif(not jaxlib.__version__.startswith(xla_cpu.CHECKED_JAXLIB),
-                    reason="the XLA CPU flag is only set on checked jaxlib versions")
-def test_importing_envs_turns_xla_cpu_fusion_emitters_off_unless_told_otherwise():
+                    reason="the XLA CPU flags are only set on checked jaxlib versions")
+def test_importing_envs_sets_the_xla_cpu_flags_unless_told_otherwise():
     show = "import os, {mod}; print('XLA_FLAGS=' + os.environ.get('XLA_FLAGS', ''))"
 
-    def flags(mod, xla_flags=None):  # mujoco prints its own lines on stdout first
-        return _python(show.format(mod=mod), xla_flags).stdout.split("XLA_FLAGS=")[-1].split()
+    def flags(mod, xla_flags=None, **env):  # mujoco prints its own lines on stdout first
+        out = _python(show.format(mod=mod), xla_flags, **env).stdout
+        return out.split("XLA_FLAGS=")[-1].split()
 
+    ours = [f"{k}={v}" for k, v in xla_cpu.FLAGS.items()]
     for mod in ("envs", "beag_jax"):
-        assert flags(mod) == [f"{xla_cpu.FLAG}=false"]
-    kept = flags("envs", f"{xla_cpu.FLAG}=true --xla_cpu_enable_fast_math")
-    assert kept == [f"{xla_cpu.FLAG}=true", "--xla_cpu_enable_fast_math"]
+        assert flags(mod) == ours
+    emitters, ynn = xla_cpu.FLAGS
+    kept = flags("envs", f"{emitters}=true --xla_cpu_enable_fast_math")
+    assert kept == [f"{emitters}=true", "--xla_cpu_enable_fast_math", f"{ynn}="]
+    assert flags("envs", **{xla_cpu.KEEP_DEFAULTS: "1"}) == []
     late = _python("import jax; jax.numpy.zeros(1).block_until_ready(); import envs", None)
-    assert f"{xla_cpu.FLAG}=false could not be set" in late.stderr
+    assert " ".join(ours) + " could not be set" in late.stderr
 
 
 # Every joint type on one chain that falls onto a floor (contacts, a joint limit, a motor).
