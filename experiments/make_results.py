@@ -153,7 +153,7 @@ def benchmark_tables() -> list[str]:
     # Rows written before a column existed ran what that column's default names.
     defaults_all = {"schedule": "traced", "dtype": "float32", "kernels_per_update": "-",
                 "share_eval": "-", "max_degree": 24, "dense_slots": "all",
-                "shortest_path": "sweeps", "timing": "calls",
+                "shortest_path": "sweeps", "timing": "calls", "xla_flags": "-",
                 "physics": "mjx.step", "max_geom_pairs_read": "-", "contacts_allocated": "-"}
 
     def table(title, name, keys, values, per_commit=False, missing=None):
@@ -223,8 +223,9 @@ def benchmark_tables() -> list[str]:
           "train_compile", ["env", "seeds", "num_envs"],
           ["trace_init_shapes_s", "init_lower_s", "init_compile_s", "epoch_lower_s",
            "epoch_compile_s", "epoch_stablehlo_mchars"], per_commit=True)
-    table("Training epoch end to end:", "train_epoch",
-          ["env", "physics", "seeds", "num_envs", "updates_per_env_step", "batch"],
+    table("Training epoch end to end (xla_flags: XLA_FLAGS as the row ran, `-` = not recorded; "
+          "see envs/xla_cpu.py):", "train_epoch",
+          ["env", "physics", "seeds", "num_envs", "updates_per_env_step", "batch", "xla_flags"],
           ["env_steps_per_s", "jit_s", "share_learner", "share_physics", "share_eval",
            "share_planner_and_rest"], missing={"physics": "mjx"})
     table("Seed sweep over devices and processes (one machine; `bench_scaling.py`):",
