@@ -48,7 +48,7 @@ def configure() -> bool:
             warnings.warn(
                 f"envs was imported after JAX started its CPU backend, so {wanted} could not "
                 "be set: MJX arms with long joint chains (reacher3d-wall) will step up to 60x "
-                f"slower under vmap, the ant about 1.5x. Import envs first or set "
+                f"slower under vmap, AntMaze training about 1.4x. Import envs first or set "
                 f"XLA_FLAGS='{wanted}'.",
                 stacklevel=3)
         return False
