@@ -479,7 +479,7 @@ def costs_to_go(
     wide_rows: int = 0,
     entry_cost: jax.Array | None = None,
 ) -> tuple[jax.Array, jax.Array]:
-    """Multi-target Bellman-Ford backwards (pull form): the planner's shortest-path kernel.
+    """Multi-target Bellman-Ford backwards (pull form): FindPath's search off CPU.
 
     Solves C(v) = min(exit_cost(v), min_j weights[v, j] + P(u) + C(u)) with u = neighbors[v, j]
     and P = entry_cost, the cheapest

@@ -1,9 +1,10 @@
 """FindPath (paper Algorithm 5): attach phi(s) and g to the grid, shortest path, padded waypoints.
 
-The search runs backwards from g (`graph.costs_to_go`): every node's cost to reach g, then the
-path is the successor chain from the best node attached to phi(s). Removed nodes are priced in
-tiers instead of with a literal infinity, so one Bellman-Ford run answers three questions at
-once (Eq. 5 semantics):
+The search (`PlannerConfig.shortest_path`) is either a compiled Dijkstra forwards from phi(s)
+(`native.find_route`, CPU) or Bellman-Ford backwards from g (`graph.costs_to_go`: every node's
+cost to reach g, then the successor chain from the best node attached to phi(s)). Removed nodes
+are priced in tiers instead of with a literal infinity, so one search answers three questions
+at once (Eq. 5 semantics):
 
 - a path of cost < `removed_penalty` avoids both V_u and this episode's removals H' (status 0);
 - a path of cost < `cut_penalty` avoids V_u but must retry a node removed this episode (status 1);

@@ -123,8 +123,10 @@ def main():
         if a.wall_gap:
             wg = wall_with_refined_gap(cfg, lo, hi, gs)
             wide = int(jnp.sum(jnp.any(wg.neighbors[:, 8:] >= 0, axis=1)))  # beyond 3^2 - 1
-            for s, (dense_w, wide_w) in itertools.product(
-                    a.seeds, [(None, 0), (None, None), (a.max_degree, None)]):
+            # The layouts are the sweeps'; the native search has none, so it runs once.
+            layouts = ([(None, None)] if kernel == "native"
+                       else [(None, 0), (None, None), (a.max_degree, None)])
+            for s, (dense_w, wide_w) in itertools.product(a.seeds, layouts):
                 fp = P.make_find_path(P.PlannerConfig(direct_radius=1.0, dense_slots=dense_w,
                                                       wide_rows=wide_w,
                                                       shortest_path=a.shortest_path),
@@ -136,8 +138,9 @@ def main():
                     "find_path_wall_gap", capacity=cap, nodes=int(wg.num_nodes), seeds=s,
                     shortest_path=kernel,
                     max_degree=a.max_degree, wide_nodes=wide,
-                    dense_slots="all" if plain else 8,
-                    wide_rows="-" if plain else (cap // 8 if wide_w is None else wide_w),
+                    dense_slots="-" if kernel == "native" else "all" if plain else 8,
+                    wide_rows="-" if plain or kernel == "native"
+                    else (cap // 8 if wide_w is None else wide_w),
                     path_status=int(path.status[0]), path_len=int(path.length[0]),
                     jit_s=round(c - r, 3), run_ms=round(r * 1e3, 3)))
                 emit(rows[-1:], a.out)

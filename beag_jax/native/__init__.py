@@ -6,7 +6,7 @@ Dijkstra from phi(s) that stops once g is settled does a fraction of that work
 (benchmarks/bench_planner.py). The kernel (`find_route.cc`) is compiled on first use with the
 C++ compiler on PATH (`$CXX`, else `c++`) against the XLA FFI headers that jaxlib ships, and
 cached under `$BEAG_JAX_CACHE` (default `~/.cache/beag_jax`), keyed by the source, jaxlib's
-version and the compiler, so it builds once per machine (about 4 s). Where it cannot be built,
+version and the compiler, so it builds once per machine (about 5 s). Where it cannot be built,
 `available()` is False and says why; the planner's `shortest_path="auto"` then uses the sweeps.
 """
 
