@@ -138,7 +138,9 @@ def summarize(run_dir: str) -> str:
 
 
 TIMING = ("timing: 'calls' = the two interleaved call by call, cold caches included; "
-          "'blocks' = alternating warm blocks of 20 calls, medians")
+          "'blocks' = alternating warm blocks of 20 calls, medians; dispatch: JAX's CPU "
+          "dispatch mode for FindPath, 'async' (the default) or 'sync' "
+          "(jax_cpu_enable_async_dispatch=False)")
 
 
 def benchmark_tables() -> list[str]:
@@ -153,7 +155,8 @@ def benchmark_tables() -> list[str]:
     # Rows written before a column existed ran what that column's default names.
     defaults_all = {"schedule": "traced", "dtype": "float32", "kernels_per_update": "-",
                 "share_eval": "-", "max_degree": 24, "dense_slots": "all",
-                "shortest_path": "sweeps", "timing": "calls", "xla_flags": "-",
+                "shortest_path": "sweeps", "timing": "calls", "dispatch": "async",
+                "xla_flags": "-",
                 "physics": "mjx.step", "max_geom_pairs_read": "-", "contacts_allocated": "-"}
 
     def table(title, name, keys, values, per_commit=False, missing=None):
@@ -209,15 +212,18 @@ def benchmark_tables() -> list[str]:
     table("networkx shortest_path on the same graph, timed beside FindPath in the same window "
           f"(ms; {TIMING}):",
           "find_path_networkx",
-          ["capacity", "nodes", "max_degree", "shortest_path", "dense_slots", "timing"],
+          ["capacity", "nodes", "max_degree", "shortest_path", "dense_slots", "timing",
+           "dispatch"],
           ["run_ms", "find_path_ms_same_window", "networkx_over_find_path"])
     table("One released-code FindPath query (copy H, attach start and goal, networkx), timed "
           f"beside FindPath (ms; {TIMING}):", "find_path_networkx_released_query",
-          ["capacity", "nodes", "max_degree", "shortest_path", "dense_slots", "timing"],
+          ["capacity", "nodes", "max_degree", "shortest_path", "dense_slots", "timing",
+           "dispatch"],
           ["run_ms", "find_path_ms_same_window", "released_query_over_find_path"])
     table(f"scipy dijkstra on the same graph, timed beside FindPath (ms; {TIMING}):",
           "find_path_scipy_dijkstra",
-          ["capacity", "nodes", "max_degree", "shortest_path", "dense_slots", "timing"],
+          ["capacity", "nodes", "max_degree", "shortest_path", "dense_slots", "timing",
+           "dispatch"],
           ["run_ms", "find_path_ms_same_window", "scipy_over_find_path"])
     table("Trainer programs' trace / lower / compile seconds (`bench_compile.py`, nothing run):",
           "train_compile", ["env", "seeds", "num_envs"],
