@@ -64,7 +64,13 @@ def main():
     ap.add_argument("--shortest-path", default="auto", choices=P.SHORTEST_PATH_KERNELS,
                     help="PlannerConfig.shortest_path (auto = native on CPU where it builds)")
     ap.add_argument("--out", default=None)
+    ap.add_argument("--dispatch", default="async", choices=["async", "sync"],
+                    help="JAX's CPU dispatch: async (the default) hands every call to another "
+                         "thread and waits for it, which on a small VM can cost more than a "
+                         "lone FindPath; sync (jax_cpu_enable_async_dispatch=False) runs it on "
+                         "the calling thread. Set before the backend starts, so one per run")
     a = ap.parse_args()
+    jax.config.update("jax_cpu_enable_async_dispatch", a.dispatch == "async")
     mlp = MLP((256, 256, 256), 1)
     params = mlp.init(jax.random.key(0), jnp.zeros((1, 4)))
 
@@ -173,48 +179,33 @@ def main():
             # This CPU's speed drifts by up to 2x over minutes, so the calls are timed in
             # alternating blocks of 20 (each warm, as in a loop of queries), 15 rounds, and
             # each row carries the ratio from the same window: the median over all calls.
-            # FindPath is timed under both of JAX's CPU dispatch modes: with async dispatch
-            # (the default) every call hands its work to another thread and waits for it, which
-            # on this 2-core VM costs more than the search; a loop of lone queries from Python
-            # runs faster with jax_cpu_enable_async_dispatch=False (the `dispatch` column).
             one = jax.jit(find_only_1)
             jax.block_until_ready(one(gs))
-
-            def find_path():
-                jax.block_until_ready(one(gs))
-
-            # name: (JAX's async dispatch on?, the call)
             calls = {
-                "async": (True, find_path),
-                "sync": (False, find_path),
-                "nx": (True, lambda: nx.shortest_path(graph, src, dst, weight="weight")),
-                "sp": (True, lambda: dijkstra(mat, directed=True, indices=src)),
-                "rel": (True, released_query),
+                "jax": lambda: jax.block_until_ready(one(gs)),
+                "nx": lambda: nx.shortest_path(graph, src, dst, weight="weight"),
+                "sp": lambda: dijkstra(mat, directed=True, indices=src),
+                "rel": released_query,
             }
             times = {k: [] for k in calls}
             for _ in range(15):
-                for k, (async_dispatch, call) in calls.items():
-                    jax.config.update("jax_cpu_enable_async_dispatch", async_dispatch)
+                for k, call in calls.items():
                     for _ in range(20):
                         t0 = time.perf_counter()
                         call()
                         times[k].append(time.perf_counter() - t0)
-            jax.config.update("jax_cpu_enable_async_dispatch", True)
             ms = {k: float(np.median(t)) * 1e3 for k, t in times.items()}
-            for dispatch in ("async", "sync"):
-                jax_ms = ms[dispatch]
-                same = dict(capacity=cap, nodes=n0, seeds=1, max_degree=a.max_degree, **layout,
-                            timing="blocks", dispatch=dispatch,
-                            find_path_ms_same_window=round(jax_ms, 3))
-                rows.append(row("find_path_networkx", **same, run_ms=round(ms["nx"], 3),
-                                networkx_over_find_path=round(ms["nx"] / jax_ms, 2)))
-                rows.append(row("find_path_scipy_dijkstra", **same, run_ms=round(ms["sp"], 3),
-                                scipy_over_find_path=round(ms["sp"] / jax_ms, 2)))
-                rows.append(row("find_path_networkx_released_query", **same,
-                                run_ms=round(ms["rel"], 3),
-                                released_query_over_find_path=round(ms["rel"] / jax_ms, 2)))
-                emit(rows[-3:], a.out)
-
+            jax_ms = ms["jax"]
+            same = dict(capacity=cap, nodes=n0, seeds=1, max_degree=a.max_degree, **layout,
+                        timing="blocks", find_path_ms_same_window=round(jax_ms, 3))
+            rows.append(row("find_path_networkx", **same, run_ms=round(ms["nx"], 3),
+                            networkx_over_find_path=round(ms["nx"] / jax_ms, 2)))
+            rows.append(row("find_path_scipy_dijkstra", **same, run_ms=round(ms["sp"], 3),
+                            scipy_over_find_path=round(ms["sp"] / jax_ms, 2)))
+            rows.append(row("find_path_networkx_released_query", **same,
+                            run_ms=round(ms["rel"], 3),
+                            released_query_over_find_path=round(ms["rel"] / jax_ms, 2)))
+            emit(rows[-3:], a.out)
 
 if __name__ == "__main__":
     main()

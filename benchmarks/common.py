@@ -42,7 +42,11 @@ def device_kind() -> str:
 def row(name: str, **fields) -> dict:
     r = {"name": name, "device_kind": device_kind(), "num_devices": jax.device_count(),
          **versions(), "git_sha": git_sha(), "time": time.strftime("%Y-%m-%dT%H:%M:%S"),
-         "xla_flags": os.environ.get("XLA_FLAGS", "")}
+         "xla_flags": os.environ.get("XLA_FLAGS", ""),
+         # CPU only: whether each call is handed to another thread (JAX's default) or run on
+         # the caller's (jax_cpu_enable_async_dispatch=False); lone small calls feel it.
+         "dispatch": ("async" if jax.config.values.get("jax_cpu_enable_async_dispatch", True)
+                      else "sync")}
     r.update(fields)
     return r
 
