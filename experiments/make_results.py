@@ -198,12 +198,12 @@ def benchmark_tables() -> list[str]:
           ["threads"], ["updates_per_s", "jax_over_torch"])
     table("FindPath alone (ms per batched call):", "find_path",
           ["capacity", "nodes", "seeds", "sweeps_per_check", "max_degree", "shortest_path",
-           "dense_slots"],
+           "dense_slots", "dispatch"],
           ["run_ms"])
     table("FindPath + critic-sized weight refresh + refinement (ms):",
           "find_path_with_weights_and_refine",
           ["capacity", "nodes", "seeds", "sweeps_per_check", "max_degree", "shortest_path",
-           "dense_slots"],
+           "dense_slots", "dispatch"],
           ["run_ms"])
     table("FindPath across a wall of cut nodes through one refined gap (ms; `--wall-gap`): the "
           "wide rows hold the old nodes' new edges, without them plain sweeps finish the job:",
