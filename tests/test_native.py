@@ -103,6 +103,23 @@ def test_find_route_under_vmap_with_a_shared_graph():
             np.testing.assert_array_equal(x[i], y)
 
 
+
+def test_a_batch_shared_over_threads_is_solved_as_if_each_graph_were_alone():
+    """300 different graphs in one call: 300 x 40 x 6 edge slots, over the kernel's 2^16
+    threshold, so on a machine of 2+ cores (CI has 2) the batch is shared out over XLA's
+    thread pool. Each graph's answer must be what it gets alone."""
+    cases = [_random_case(s, 40, 4, 0.5, 0.2) for s in range(300)]
+    nb, wt, start_cost, goal_cost, entry = (
+        jnp.asarray(np.stack([c[i] for c in cases])) for i in (1, 2, 3, 4, 5))
+    assert nb.size >= 2**16
+    batched = jax.jit(jax.vmap(native.find_route, (0, 0, 0, 0, 0, None)), static_argnums=5)(
+        nb, wt, start_cost, goal_cost, entry, P_LEN)
+    assert np.isfinite(np.asarray(batched[2])).sum() > 30  # enough reachable goals to matter
+    for i in range(len(cases)):
+        alone = _route_jit(nb[i], wt[i], start_cost[i], goal_cost[i], entry[i], P_LEN)
+        for x, y in zip(batched, alone, strict=True):
+            np.testing.assert_array_equal(x[i], y)
+
 def test_find_route_keeps_the_first_nodes_of_a_long_route():
     """A 1-D chain 0 -> 1 -> ... -> 19: P = 8 slots hold the 8 nodes nearest phi(s)."""
     n = 20

@@ -8,6 +8,8 @@ C++ compiler on PATH (`$CXX`, else `c++`) against the XLA FFI headers that jaxli
 cached under `$BEAG_JAX_CACHE` (default `~/.cache/beag_jax`), keyed by the source, jaxlib's
 version and the compiler, so it builds once per machine (about 5 s). Where it cannot be built,
 `available()` is False and says why; the planner's `shortest_path="auto"` then uses the sweeps.
+Under `vmap` one call solves the whole batch; a batch of 2^16 edge slots or more is shared out
+over XLA's intra-op thread pool (one graph per task, the calling thread taking its share).
 """
 
 from __future__ import annotations

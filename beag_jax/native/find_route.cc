@@ -8,11 +8,16 @@
 // another order, so costs agree to float32 rounding. Ties: the first settled node wins.
 //
 // Called through jax.ffi with vmap_method="broadcast_all": every input carries the same
-// leading batch dims, and each graph of the batch is solved in turn.
+// leading batch dims. The graphs of a batch are independent, so a large batch is shared out
+// over XLA's intra-op thread pool (see SolveBatch).
 #include <algorithm>
+#include <atomic>
 #include <cmath>
+#include <condition_variable>
 #include <cstdint>
 #include <functional>
+#include <memory>
+#include <mutex>
 #include <utility>
 #include <vector>
 
@@ -24,7 +29,7 @@ namespace {
 
 using Item = std::pair<float, int32_t>;  // (cost from phi(s), node)
 
-struct Scratch {  // reused across calls: no allocation once warm
+struct Scratch {  // reused across calls
   std::vector<float> dist;
   std::vector<int32_t> parent;
   std::vector<Item> heap;
@@ -85,10 +90,63 @@ float SolveOne(int64_t n, int64_t d, const int32_t* nb, const float* w, const fl
   return best;
 }
 
-ffi::Error FindRouteImpl(ffi::Buffer<ffi::S32> neighbors, ffi::Buffer<ffi::F32> weights,
-                         ffi::Buffer<ffi::F32> start_cost, ffi::Buffer<ffi::F32> goal_cost,
-                         ffi::Buffer<ffi::F32> entry_cost, ffi::ResultBuffer<ffi::S32> nodes,
-                         ffi::ResultBuffer<ffi::S32> length, ffi::ResultBuffer<ffi::F32> cost) {
+// Below this many edge slots in a batch, waking another thread costs more than it saves.
+constexpr int64_t kMinSlotsToShare = 1 << 16;
+
+struct Problem {  // one call's buffers: graph b's arrays start at b * (its size)
+  int64_t batch, n, d, p;
+  const int32_t* nb;
+  const float *w, *start_cost, *goal_cost, *entry_cost;
+  int32_t *nodes, *length;
+  float* cost;
+
+  void Solve(int64_t b) const {
+    thread_local Scratch scratch;  // per thread: no allocation once warm
+    cost[b] = SolveOne(n, d, nb + b * n * d, w + b * n * d, start_cost + b * n,
+                       goal_cost + b * n, entry_cost + b * n, p, nodes + b * p, length + b,
+                       scratch);
+  }
+};
+
+// The calling thread and up to num_threads - 1 pool tasks take graphs from a shared counter
+// until none are left; the caller then waits for the graphs still being solved. The caller
+// drains the counter itself, so every graph taken is being solved by a running thread: no
+// deadlock even if the pool is busy (say, with another of these calls), and a task that
+// starts late finds nothing to do. The shared state outlives the call for such tasks.
+void SolveBatch(const Problem& problem, ffi::ThreadPool& pool) {
+  const int64_t helpers = std::min<int64_t>(pool.num_threads(), problem.batch) - 1;
+  if (helpers < 1 || problem.batch * problem.n * problem.d < kMinSlotsToShare) {
+    for (int64_t b = 0; b < problem.batch; ++b) problem.Solve(b);
+    return;
+  }
+  struct Shared {
+    Problem problem;
+    std::atomic<int64_t> next{0}, done{0};
+    std::mutex mutex;
+    std::condition_variable all_done;
+  };
+  auto shared = std::make_shared<Shared>();
+  shared->problem = problem;
+  const auto work = [](Shared& s) {
+    for (int64_t b; (b = s.next.fetch_add(1)) < s.problem.batch;) {
+      s.problem.Solve(b);
+      if (s.done.fetch_add(1) + 1 == s.problem.batch) {
+        std::lock_guard<std::mutex> lock(s.mutex);
+        s.all_done.notify_all();
+      }
+    }
+  };
+  for (int64_t i = 0; i < helpers; ++i) pool.Schedule([shared, work] { work(*shared); });
+  work(*shared);
+  std::unique_lock<std::mutex> lock(shared->mutex);
+  shared->all_done.wait(lock, [&] { return shared->done.load() == problem.batch; });
+}
+
+ffi::Error FindRouteImpl(ffi::ThreadPool pool, ffi::Buffer<ffi::S32> neighbors,
+                         ffi::Buffer<ffi::F32> weights, ffi::Buffer<ffi::F32> start_cost,
+                         ffi::Buffer<ffi::F32> goal_cost, ffi::Buffer<ffi::F32> entry_cost,
+                         ffi::ResultBuffer<ffi::S32> nodes, ffi::ResultBuffer<ffi::S32> length,
+                         ffi::ResultBuffer<ffi::F32> cost) {
   const auto dims = neighbors.dimensions();
   const auto out_dims = nodes->dimensions();
   if (dims.size() < 2 || out_dims.size() < 1)
@@ -100,14 +158,10 @@ ffi::Error FindRouteImpl(ffi::Buffer<ffi::S32> neighbors, ffi::Buffer<ffi::F32> 
       start_cost.element_count() != batch * n || goal_cost.element_count() != batch * n ||
       entry_cost.element_count() != batch * n || nodes->element_count() != batch * p)
     return ffi::Error::InvalidArgument("find_route: inputs disagree in batch or size");
-  thread_local Scratch scratch;
-  for (int64_t b = 0; b < batch; ++b) {
-    cost->typed_data()[b] = SolveOne(
-        n, d, neighbors.typed_data() + b * n * d, weights.typed_data() + b * n * d,
-        start_cost.typed_data() + b * n, goal_cost.typed_data() + b * n,
-        entry_cost.typed_data() + b * n, p, nodes->typed_data() + b * p,
-        length->typed_data() + b, scratch);
-  }
+  SolveBatch(Problem{batch, n, d, p, neighbors.typed_data(), weights.typed_data(),
+                     start_cost.typed_data(), goal_cost.typed_data(), entry_cost.typed_data(),
+                     nodes->typed_data(), length->typed_data(), cost->typed_data()},
+             pool);
   return ffi::Error::Success();
 }
 
@@ -115,6 +169,7 @@ ffi::Error FindRouteImpl(ffi::Buffer<ffi::S32> neighbors, ffi::Buffer<ffi::F32> 
 
 XLA_FFI_DEFINE_HANDLER_SYMBOL(BeagFindRoute, FindRouteImpl,
                               ffi::Ffi::Bind()
+                                  .Ctx<ffi::ThreadPool>()
                                   .Arg<ffi::Buffer<ffi::S32>>()
                                   .Arg<ffi::Buffer<ffi::F32>>()
                                   .Arg<ffi::Buffer<ffi::F32>>()
