@@ -179,10 +179,17 @@ def main():
             # This CPU's speed drifts by up to 2x over minutes, so the calls are timed in
             # alternating blocks of 20 (each warm, as in a loop of queries), 15 rounds, and
             # each row carries the ratio from the same window: the median over all calls.
+            # FindPath is timed alone and as one vmapped call for the largest seed count
+            # (per query: that call's time over its seeds), the trainer's way of calling it.
             one = jax.jit(find_only_1)
             jax.block_until_ready(one(gs))
+            batch = max(a.seeds)
+            many, graphs = jax.jit(jax.vmap(find_only_1)), jax.tree.map(
+                lambda x: jnp.stack([x] * batch), gs)
+            jax.block_until_ready(many(graphs))
             calls = {
                 "jax": lambda: jax.block_until_ready(one(gs)),
+                "batch": lambda: jax.block_until_ready(many(graphs)),
                 "nx": lambda: nx.shortest_path(graph, src, dst, weight="weight"),
                 "sp": lambda: dijkstra(mat, directed=True, indices=src),
                 "rel": released_query,
@@ -198,14 +205,19 @@ def main():
             jax_ms = ms["jax"]
             same = dict(capacity=cap, nodes=n0, seeds=1, max_degree=a.max_degree, **layout,
                         timing="blocks", find_path_ms_same_window=round(jax_ms, 3))
+            per_query = ms["batch"] / batch
             rows.append(row("find_path_networkx", **same, run_ms=round(ms["nx"], 3),
-                            networkx_over_find_path=round(ms["nx"] / jax_ms, 2)))
+                            networkx_over_find_path=round(ms["nx"] / jax_ms, 2),
+                            batched_seeds=batch,
+                            batched_per_query_ms_same_window=round(per_query, 3),
+                            networkx_over_batched_per_query=round(ms["nx"] / per_query, 2)))
             rows.append(row("find_path_scipy_dijkstra", **same, run_ms=round(ms["sp"], 3),
                             scipy_over_find_path=round(ms["sp"] / jax_ms, 2)))
             rows.append(row("find_path_networkx_released_query", **same,
                             run_ms=round(ms["rel"], 3),
                             released_query_over_find_path=round(ms["rel"] / jax_ms, 2)))
             emit(rows[-3:], a.out)
+
 
 if __name__ == "__main__":
     main()

@@ -156,7 +156,8 @@ def benchmark_tables() -> list[str]:
     defaults_all = {"schedule": "traced", "dtype": "float32", "kernels_per_update": "-",
                 "share_eval": "-", "max_degree": 24, "dense_slots": "all",
                 "shortest_path": "sweeps", "timing": "calls", "dispatch": "async",
-                "xla_flags": "-",
+                "xla_flags": "-", "batched_seeds": "-", "batched_per_query_ms_same_window": "-",
+                "networkx_over_batched_per_query": "-",
                 "physics": "mjx.step", "max_geom_pairs_read": "-", "contacts_allocated": "-"}
 
     def table(title, name, keys, values, per_commit=False, missing=None):
@@ -210,11 +211,13 @@ def benchmark_tables() -> list[str]:
           "find_path_wall_gap", ["capacity", "nodes", "seeds", "wide_nodes", "shortest_path",
                                  "dense_slots", "wide_rows"], ["path_len", "run_ms"])
     table("networkx shortest_path on the same graph, timed beside FindPath in the same window "
-          f"(ms; {TIMING}):",
+          f"(ms; {TIMING}; batched_*: FindPath as one vmapped call over batched_seeds seeds, "
+          "that call's time per query):",
           "find_path_networkx",
           ["capacity", "nodes", "max_degree", "shortest_path", "dense_slots", "timing",
            "dispatch"],
-          ["run_ms", "find_path_ms_same_window", "networkx_over_find_path"])
+          ["run_ms", "find_path_ms_same_window", "networkx_over_find_path", "batched_seeds",
+           "batched_per_query_ms_same_window", "networkx_over_batched_per_query"])
     table("One released-code FindPath query (copy H, attach start and goal, networkx), timed "
           f"beside FindPath (ms; {TIMING}):", "find_path_networkx_released_query",
           ["capacity", "nodes", "max_degree", "shortest_path", "dense_slots", "timing",
