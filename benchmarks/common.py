@@ -45,7 +45,8 @@ def row(name: str, **fields) -> dict:
          "xla_flags": os.environ.get("XLA_FLAGS", ""),
          # CPU only: whether each call is handed to another thread (JAX's default) or run on
          # the caller's (jax_cpu_enable_async_dispatch=False); lone small calls feel it.
-         "dispatch": ("async" if jax.config.values.get("jax_cpu_enable_async_dispatch", True)
+         "dispatch": ("-" if jax.default_backend() != "cpu"
+                      else "async" if jax.config.values.get("jax_cpu_enable_async_dispatch", True)
                       else "sync")}
     r.update(fields)
     return r

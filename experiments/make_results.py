@@ -150,6 +150,9 @@ def benchmark_tables() -> list[str]:
         rows += [json.loads(line) for line in open(path) if line.strip()]
     if not rows:
         return []
+    for r in rows:  # JAX's dispatch mode is a CPU setting
+        if not r["device_kind"].startswith("cpu"):
+            r["dispatch"] = "-"
     out = ["### Speed (from `benchmarks/rows*.jsonl`)", ""]
 
     # Rows written before a column existed ran what that column's default names.
