@@ -103,7 +103,6 @@ def test_find_route_under_vmap_with_a_shared_graph():
             np.testing.assert_array_equal(x[i], y)
 
 
-
 def test_a_batch_shared_over_threads_is_solved_as_if_each_graph_were_alone():
     """300 different graphs in one call: 300 x 40 x 6 edge slots, over the kernel's 2^16
     threshold, so on a machine of 2+ cores (CI has 2) the batch is shared out over XLA's
@@ -119,6 +118,7 @@ def test_a_batch_shared_over_threads_is_solved_as_if_each_graph_were_alone():
         alone = _route_jit(nb[i], wt[i], start_cost[i], goal_cost[i], entry[i], P_LEN)
         for x, y in zip(batched, alone, strict=True):
             np.testing.assert_array_equal(x[i], y)
+
 
 def test_find_route_keeps_the_first_nodes_of_a_long_route():
     """A 1-D chain 0 -> 1 -> ... -> 19: P = 8 slots hold the 8 nodes nearest phi(s)."""
