@@ -31,6 +31,11 @@ def grid_for_capacity(cap: int, max_degree: int = 32):
     return cfg, lo, hi, G.init_graph(cfg, lo, hi)
 
 
+def copies(gs, seeds: int):
+    """`seeds` copies of a graph stacked on a leading axis: one per seed, for vmap."""
+    return jax.tree.map(lambda x: jnp.stack([x] * seeds), gs)
+
+
 def wall_with_refined_gap(cfg, lo, hi, gs):
     """The case the wide rows are for: a wall of cut nodes across the grid (column x = side/2)
     and one refinement of a wall node, itself cut again, so that every route crosses the wall
@@ -110,7 +115,7 @@ def main():
                 g = G.update_weights(refine(g, key), mlp_distance)
                 return fp_mlp(g, start, goal, jnp.zeros(cap, bool)).cost
 
-            graphs = jax.tree.map(lambda x: jnp.stack([x] * s), gs)
+            graphs = copies(gs, s)
             keys = jax.random.split(jax.random.key(1), s)
             f1 = jax.jit(jax.vmap(find_only))
             c1, r1, _ = timed(f1, graphs, repeats=5)
@@ -138,7 +143,7 @@ def main():
                                                       shortest_path=a.shortest_path),
                                       G.euclidean_distance)
                 f = jax.jit(jax.vmap(lambda g, fp=fp: fp(g, start, goal, jnp.zeros(cap, bool))))
-                c, r, path = timed(f, jax.tree.map(lambda x: jnp.stack([x] * s), wg), repeats=5)
+                c, r, path = timed(f, copies(wg, s), repeats=5)
                 plain = dense_w is not None
                 rows.append(row(
                     "find_path_wall_gap", capacity=cap, nodes=int(wg.num_nodes), seeds=s,
@@ -184,8 +189,7 @@ def main():
             one = jax.jit(find_only_1)
             jax.block_until_ready(one(gs))
             batch = max(a.seeds)
-            many, graphs = jax.jit(jax.vmap(find_only_1)), jax.tree.map(
-                lambda x: jnp.stack([x] * batch), gs)
+            many, graphs = jax.jit(jax.vmap(find_only_1)), copies(gs, batch)
             jax.block_until_ready(many(graphs))
             calls = {
                 "jax": lambda: jax.block_until_ready(one(gs)),
