@@ -14,9 +14,11 @@ import dataclasses
 import os
 import sys
 import time
+from collections.abc import Callable
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 import envs  # noqa: E402
@@ -35,15 +37,21 @@ def fake_batch(key, n, env):
                       -jnp.ones(n))
 
 
-def matmul_rate(dtype=jnp.float32, n=4096):
-    x = jnp.ones((n, n), dtype) * 0.5
-    f = jax.jit(lambda a: a @ a)
-    _, run, _ = timed(f, x, repeats=5)
-    return 2 * n**3 / run
+def matmul_rate(dtype=jnp.float32, sizes=(1024, 2048, 4096)) -> tuple[float, int]:
+    """The best dense square matmul rate over `sizes`, and the size that gave it. One size
+    is not enough: on this project's 2-core CPU a 4096^3 matmul ran at half the rate of a
+    1024^3 one (cache), which put an update above "100% of the matmul rate"."""
+    best = (0.0, 0)
+    for n in sizes:
+        x = jnp.ones((n, n), dtype) * 0.5
+        _, run, _ = timed(jax.jit(lambda a: a @ a), x, repeats=5)
+        best = max(best, (2 * n**3 / run, n))
+    return best
 
 
-def torch_update_rate(batch: int, steps: int = 20) -> float:
-    """The released LowLearner step (critic twice, actor, polyak) with the same networks."""
+def torch_update_step(batch: int) -> Callable[[int], None]:
+    """The released LowLearner step (critic twice, actor, polyak) with the same networks:
+    `step(i)` runs the i-th update."""
     import torch
     from torch import nn
 
@@ -86,10 +94,23 @@ def torch_update_rate(batch: int, steps: int = 20) -> float:
                         pt.mul_(0.995).add_(0.005 * ps)
 
     step(0)
-    t0 = time.perf_counter()
-    for i in range(steps):
-        step(i)
-    return steps / (time.perf_counter() - t0)
+    return step
+
+
+def alternating_rates(jax_call, torch_step, jax_updates: int, torch_updates: int = 20,
+                      blocks: int = 5) -> tuple[float, float]:
+    """Median updates/s of JAX and PyTorch timed in alternating blocks, so that both see the
+    same machine: this CPU's speed drifts by up to 2x between minutes."""
+    jax_rates, torch_rates = [], []
+    for _ in range(blocks):
+        t0 = time.perf_counter()
+        jax.block_until_ready(jax_call())
+        jax_rates.append(jax_updates / (time.perf_counter() - t0))
+        t0 = time.perf_counter()
+        for i in range(torch_updates):
+            torch_step(i)
+        torch_rates.append(torch_updates / (time.perf_counter() - t0))
+    return float(np.median(jax_rates)), float(np.median(torch_rates))
 
 
 def main():
@@ -107,6 +128,8 @@ def main():
                          "with a guard each")
     ap.add_argument("--out", default=None)
     a = ap.parse_args()
+    if a.torch and 1 not in a.seeds:
+        ap.error(f"--torch compares with the 1-seed JAX update; --seeds {a.seeds} has no 1")
     every, target_every = AgentConfig().actor_update_every, AgentConfig().target_update_every
     if a.inner % target_every:
         ap.error(f"--inner {a.inner}: must be a multiple of target_update_every "
@@ -114,8 +137,7 @@ def main():
     env = envs.make("antmaze-u")
     net = dataclasses.replace(NetworkConfig(), compute_dtype=a.dtype)
     agent = make_agent(AgentConfig(networks=net), env)
-    peak = matmul_rate(jnp.dtype(a.dtype))
-    rows = []
+    rows, one_seed_call = [], None
     with jax.default_matmul_precision(a.precision if a.precision != "default" else None):
         for s in a.seeds:
             keys = jax.random.split(jax.random.key(0), s)
@@ -133,6 +155,10 @@ def main():
 
             fn = jax.jit(jax.vmap(many))
             first, run, _ = timed(fn, states, batches, keys, repeats=3)
+            # The reference right after the update, in the same minute of a drifting CPU.
+            peak, peak_n = matmul_rate(jnp.dtype(a.dtype))
+            if s == 1:
+                one_seed_call = lambda fn=fn, args=(states, batches, keys): fn(*args)  # noqa: E731
             compiled = fn.lower(states, batches, keys).compile()  # for its launch count
             # XLA's cost analysis counts a loop body once: the FLOPs of one update from
             # programs of one step with and without the (delayed) actor pass.
@@ -157,17 +183,18 @@ def main():
                             kernel_ops={k: round(v / a.inner, 1) for k, v in launches.items()
                                         if k != "total"},
                             achieved_tflops=round(flops * s * ups / 1e12, 3),
-                            matmul_tflops_f32=round(peak / 1e12, 2),
+                            matmul_tflops_f32=round(peak / 1e12, 2), matmul_n=peak_n,
                             fraction_of_matmul=round(flops * s * ups / peak, 3)))
             emit(rows[-1:], a.out)
     if a.torch:
         import torch
 
-        r = torch_update_rate(a.batch)
-        jax_1 = next(r_["updates_per_s"] for r_ in rows if r_["seeds"] == 1)
+        jax_1, r = alternating_rates(one_seed_call, torch_update_step(a.batch), a.inner)
         rows.append(row("agent_update_torch_released", seeds=1, batch=a.batch,
                         torch=torch.__version__, threads=torch.get_num_threads(),
-                        updates_per_s=round(r, 2), jax_over_torch=round(jax_1 / r, 2)))
+                        timing="blocks", updates_per_s=round(r, 2),
+                        jax_updates_per_s_same_window=round(jax_1, 1),
+                        jax_over_torch=round(jax_1 / r, 2)))
         emit(rows[-1:], a.out)
 
 

@@ -26,10 +26,26 @@ def git_sha() -> str:
     if sha:
         return sha
     try:
-        return subprocess.check_output(["git", "rev-parse", "--short", "HEAD"],
-                                       stderr=subprocess.DEVNULL).decode().strip()
+        sha = subprocess.check_output(["git", "rev-parse", "--short", "HEAD"],
+                                      stderr=subprocess.DEVNULL).decode().strip()
     except Exception:  # noqa: BLE001
         return "unknown"
+    # A row measured on uncommitted code must not pass for the commit's.
+    dirty = subprocess.run(["git", "diff", "--quiet", "HEAD"], stderr=subprocess.DEVNULL)
+    return sha + ("-dirty" if dirty.returncode else "")
+
+
+def cpu_model() -> str:
+    """The host CPU's model name: `device_kind` names cores, not which CPU, and the CPUs of
+    this project's machines have differed between sessions."""
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
 
 
 def device_kind() -> str:
@@ -42,7 +58,7 @@ def device_kind() -> str:
 def row(name: str, **fields) -> dict:
     r = {"name": name, "device_kind": device_kind(), "num_devices": jax.device_count(),
          **versions(), "git_sha": git_sha(), "time": time.strftime("%Y-%m-%dT%H:%M:%S"),
-         "xla_flags": os.environ.get("XLA_FLAGS", ""),
+         "xla_flags": os.environ.get("XLA_FLAGS", ""), "cpu_model": cpu_model(),
          # CPU only: whether each call is handed to another thread (JAX's default) or run on
          # the caller's (jax_cpu_enable_async_dispatch=False); lone small calls feel it.
          "dispatch": ("-" if jax.default_backend() != "cpu"

@@ -137,6 +137,69 @@ def summarize(run_dir: str) -> str:
     return "\n".join(lines)
 
 
+def _first_epoch(rows, seed, thr):
+    hit = [r["epoch"] for r in rows if r["seed"] == seed and r["eval/success"] >= thr]
+    return min(hit) if hit else None
+
+
+def schedule_table(runs: list[str]) -> list[str]:
+    """One env's runs side by side by schedule (issue 5's trade-off: envs per seed x updates
+    per env step x batch -> env steps and wall-clock to 0.9). The gradient steps a seed had
+    taken by then are derived from the schedule: learning that is bound by updates, not by
+    env steps, shows as equal gradient steps at unequal env steps. Cards differ between rows,
+    so wall-clocks compare only within one card."""
+    by_env: dict[str, list[str]] = {}
+    schedules: dict[str, set] = {}
+    for d in runs:
+        cfg = json.load(open(os.path.join(d, "config.json")))["config"]
+        by_env.setdefault(cfg["env"], []).append(d)
+        schedules.setdefault(cfg["env"], set()).add(
+            (cfg["num_envs"], cfg["updates_per_env_step"], cfg["batch_size"]))
+    out = []
+    for env, dirs in sorted(by_env.items()):
+        if len(schedules[env]) < 2:  # runs that differ in other settings only
+            continue
+        lines = [f"### Schedules compared: {env} (the runs above, side by side)", "",
+                 "Gradient steps per seed = (env steps - warm-up) x round(envs x updates per "
+                 "env step) / envs; first success = the first evaluation with success > 0. "
+                 "Medians over the seeds that got there.", "",
+                 "| run | card | seeds | envs per seed | updates per env step | batch | "
+                 "env steps run | seeds with a success | first success: env steps (gradient steps) "
+                 "| seeds reaching 0.9 | 0.9: env steps (gradient steps) | wall-clock s to 0.9 |",
+                 "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+        for d in dirs:
+            meta = json.load(open(os.path.join(d, "config.json")))
+            info = json.load(open(os.path.join(d, "run_info.json")))
+            cfg, rows, seeds = meta["config"], read_rows(d), meta["seeds"]
+            n, ratio = cfg["num_envs"], cfg["updates_per_env_step"]
+            per_env_step = max(0, round(n * ratio)) / n
+            steps = {(r["seed"], r["epoch"]): int(r["train/env_steps"]) for r in rows}
+            clock = epoch_clock(rows, info)
+
+            def at(thr):
+                """(seeds that got there, median env steps (gradient steps), median clock)."""
+                hit = {s: e for s in seeds if (e := _first_epoch(rows, s, thr)) is not None}
+                if not hit:
+                    return "0", "not reached", "-"
+                med = float(np.median([steps[(s, e)] for s, e in hit.items()]))
+                grad = (med - meta["warmup_steps"]) * per_env_step
+                walls = [clock[e] for e in hit.values() if e in clock]
+                return (str(len(hit)), f"{med:,.0f} ({grad:,.0f})",
+                        f"{np.median(walls):,.0f}" if walls else "-")
+
+            got_first, first, _ = at(1e-6)
+            reached, to09, wall = at(0.9)
+            card = (f"CPU ({info.get('cpu_count')} cores)" if info["platform"] == "cpu"
+                    else info["device"])
+            last = max(r["epoch"] for r in rows)
+            run_steps = int(np.mean([r["train/env_steps"] for r in rows if r["epoch"] == last]))
+            lines.append(f"| {os.path.basename(d)} | {card} | {len(seeds)} | {n} | {ratio} | "
+                         f"{cfg['batch_size']} | {run_steps:,} | {got_first}/{len(seeds)} | "
+                         f"{first} | {reached}/{len(seeds)} | {to09} | {wall} |")
+        out += lines + [""]
+    return out
+
+
 TIMING = ("timing: 'calls' = the two interleaved call by call, cold caches included; "
           "'blocks' = alternating warm blocks of 20 calls, medians; dispatch: JAX's CPU "
           "dispatch mode for FindPath, 'async' (the default) or 'sync' "
@@ -193,13 +256,21 @@ def benchmark_tables() -> list[str]:
     c_rollout_ratio_table(rows, out)
     table("C MuJoCo `rollout`, one thread, same model:", "env_step_c_mujoco_rollout",
           ["env", "integrator", "batch"], ["steps_per_s"])
-    table("Learner update (batch 1024, 3x256 nets; matmul_tflops_f32 is a 4096^3 matmul timed "
-          "in the row's dtype, the rate fraction_of_matmul divides by):", "agent_update",
+    table("Learner update (batch 1024, 3x256 nets; matmul_tflops_f32 is the best square "
+          "matmul rate, of size matmul_n, timed in the row's dtype, the rate "
+          "fraction_of_matmul divides by; rows before matmul_n timed 4096^3 only, at the "
+          "default precision):", "agent_update",
           ["seeds", "precision", "dtype", "schedule"],
           ["updates_per_s", "seed_updates_per_s", "kernels_per_update", "flops_per_update",
-           "fraction_of_matmul", "matmul_tflops_f32"])
-    table("Released-style PyTorch update on the same CPU:", "agent_update_torch_released",
-          ["threads"], ["updates_per_s", "jax_over_torch"])
+           "fraction_of_matmul", "matmul_tflops_f32", "matmul_n"],
+          missing={"matmul_n": 4096})
+    table("Released-style PyTorch update on the same CPU (timing 'blocks': the 1-seed JAX "
+          "update and PyTorch in 5 alternating blocks, medians):",
+          "agent_update_torch_released", ["threads"],
+          ["cpu_model", "timing", "updates_per_s", "jax_updates_per_s_same_window",
+           "jax_over_torch"],
+          missing={"timing": "once, after the JAX rows", "cpu_model": "not recorded",
+                   "jax_updates_per_s_same_window": "-"})
     table("FindPath alone (ms per batched call):", "find_path",
           ["capacity", "nodes", "seeds", "sweeps_per_check", "max_degree", "shortest_path",
            "dense_slots", "dispatch"],
@@ -351,6 +422,7 @@ def main():
     planned = {"antmaze-u": "AntMaze-U, 5 seeds, paper preset, one GPU",
                "antmaze-bottleneck": "Bottleneck, one GPU", "reacher3d-wall": "Reacher3D-wall"}
     done = {json.load(open(os.path.join(d, "config.json")))["config"]["env"] for d in runs}
+    body += schedule_table(runs)
     missing = [v for k, v in planned.items() if k not in done]
     if missing:
         body += ["Not measured yet (no result directory under results/): " + "; ".join(missing)
