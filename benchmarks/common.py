@@ -30,8 +30,10 @@ def git_sha() -> str:
                                       stderr=subprocess.DEVNULL).decode().strip()
     except Exception:  # noqa: BLE001
         return "unknown"
-    # A row measured on uncommitted code must not pass for the commit's.
-    dirty = subprocess.run(["git", "diff", "--quiet", "HEAD"], stderr=subprocess.DEVNULL)
+    # A row measured on uncommitted code must not pass for the commit's (rows and results
+    # files being written do not count).
+    dirty = subprocess.run(["git", "diff", "--quiet", "HEAD", "--", "*.py", "*.cc", "*.sh",
+                            "*.toml"], stderr=subprocess.DEVNULL)
     return sha + ("-dirty" if dirty.returncode else "")
 
 
