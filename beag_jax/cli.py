@@ -237,13 +237,30 @@ def _plot(argv):
 
 
 def _eval(argv):
-    p = argparse.ArgumentParser(prog="beag eval",
-                                description="Evaluate a run's last checkpoint (10 episodes).")
+    p = argparse.ArgumentParser(
+        prog="beag eval",
+        description="Evaluate a run's last checkpoint: the in-loop evaluation again "
+                    "(eval_episodes toward the fixed goal), or with --coverage success per "
+                    "tile of the maze (paper Figure 6) into RUN_DIR/coverage.{json,png}.")
     p.add_argument("run_dir")
+    p.add_argument("--coverage", action="store_true",
+                   help="map success over the maze: goals sampled in every tile of the free "
+                        "goal space, one episode each from the start (2-D goal spaces)")
+    p.add_argument("--tile", type=float, default=None,
+                   help="tile side for --coverage (default: the grid's delta0)")
+    p.add_argument("--goals-per-tile", type=int, default=10,
+                   help="goals per tile for --coverage (paper: 10)")
     a = p.parse_args(argv)
-    from beag_jax.evaluate import evaluate_run
+    if not a.coverage and (a.tile is not None or a.goals_per_tile != 10):
+        p.error("--tile and --goals-per-tile go with --coverage")
+    if not os.path.exists(os.path.join(a.run_dir, "config.json")):
+        p.error(f"run_dir={a.run_dir!r}: no config.json there (not a run directory)")
+    from beag_jax.evaluate import coverage_run, evaluate_run
 
     try:
+        if a.coverage:
+            print("\n".join(coverage_run(a.run_dir, a.tile, a.goals_per_tile)))
+            return
         results = evaluate_run(a.run_dir)
     except ValueError as e:
         raise SystemExit(f"error: {e}") from None

@@ -1,5 +1,5 @@
-"""Plots of a run directory: success curves, the grid over the maze (paper Figures 2, 7) and
-where subgoal attempts went (Figure 1)."""
+"""Plots of a run directory: success curves, the grid over the maze (paper Figures 2, 7),
+where subgoal attempts went (Figure 1) and success per region (Figure 6, `beag_jax.coverage`)."""
 
 from __future__ import annotations
 
@@ -112,6 +112,36 @@ def attempts_figure(run_dir: str, walls: np.ndarray | None = None, out: str | No
     ax.set_title(f"where subgoal attempts went (epoch {int(snap['epoch'])})", fontsize=9)
     fig.tight_layout()
     out = out or os.path.join(run_dir, "attempts.png")
+    fig.savefig(out, dpi=120)
+    plt.close(fig)
+    return out
+
+
+def coverage_figure(low: np.ndarray, high: np.ndarray, success: np.ndarray,
+                    walls: np.ndarray | None, start, goals: np.ndarray, title: str,
+                    out: str) -> str:
+    """Success per tile (paper Figure 6): tiles (T, 2) corners coloured by `success` (T,),
+    walls over them, the start and the evaluation goal(s) marked."""
+    fig, ax = plt.subplots(figsize=(4.6, 4.4))
+    cmap = plt.get_cmap("viridis")
+    for lo, hi, v in zip(low, high, success, strict=True):
+        ax.add_patch(mpatches.Rectangle(lo, *(hi - lo), color=cmap(float(v)), lw=0))
+    if walls is not None:
+        for x0, x1, y0, y1 in walls:
+            ax.add_patch(mpatches.Rectangle((x0, y0), x1 - x0, y1 - y0, color="0.6"))
+    ax.scatter([start[0]], [start[1]], marker="o", c="w", edgecolors="k", s=40, label="start",
+               zorder=3)
+    ax.scatter(*goals.T, marker="*", c="tab:red", s=90, label="evaluation goal", zorder=3)
+    fig.colorbar(plt.cm.ScalarMappable(cmap=cmap, norm=plt.Normalize(0, 1)), ax=ax,
+                 label="success rate")
+    ax.set_xlim(low[:, 0].min(), high[:, 0].max())
+    ax.set_ylim(low[:, 1].min(), high[:, 1].max())
+    ax.set_aspect("equal")
+    ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=2,
+              frameon=False)
+    _label_axes(ax, 2)
+    ax.set_title(title, fontsize=8)
+    fig.tight_layout()
     fig.savefig(out, dpi=120)
     plt.close(fig)
     return out

@@ -250,7 +250,7 @@ def check_distance_fn(run_dir: str, make_distance_fn, what: str) -> None:
         recorded = json.load(f).get("make_distance_fn")
     if recorded is not None and make_distance_fn is None:
         raise ValueError(f"{run_dir!r} was trained with make_distance_fn={recorded}; {what} it "
-                         "from Python with that function (train_run / evaluate_run "
+                         "from Python with that function (train_run / evaluate_run / coverage_run "
                          "make_distance_fn=...): the command line cannot rebuild it")
 
 

@@ -102,6 +102,7 @@ class Trainer(NamedTuple):
     num_epochs: int
     steps_per_epoch: int
     warmup_steps: int
+    evaluate_goals: Callable[[TrainState, jax.Array], dict]  # (state, goals (G, K)) -> (G,)
 
 
 def _carry_obs_to(env, obs: jax.Array, u: jax.Array) -> jax.Array:
@@ -466,13 +467,17 @@ def make_train(cfg: TrainConfig, env, make_distance_fn: MakeDistanceFn | None = 
         return ts, metrics
 
     # ---- evaluation: deterministic, planner in the loop, training state untouched ----------
-    def evaluate(ts: TrainState):
-        num = cfg.eval_episodes
+    def evaluate_goals(ts: TrainState, goals: jax.Array) -> dict:
+        """One deterministic episode toward each of `goals` (G, K) from the start, planner in
+        the loop, on the graph and critic as they are (nothing is written back). Per episode
+        (G,): the final distance to its goal, success by the env's rule and within delta_r,
+        and (G, K) where it ended. Goals are the env's to check (`env.free_space`)."""
         key = jax.random.fold_in(ts.key, 7)
-        env_state = reset_envs(key, num, False)
+        env_state = jax.vmap(env.reset_with_goal)(jax.random.split(key, goals.shape[0]), goals)
         find_path = make_find_path(ts)
         graph = ts.graph
-        tracker, _ = replan_where_needed(find_path, graph, fresh_tracker(num), env_state)
+        tracker, _ = replan_where_needed(find_path, graph, fresh_tracker(goals.shape[0]),
+                                         env_state)
 
         def step(carry, _):
             env_state, tracker = carry
@@ -486,11 +491,22 @@ def make_train(cfg: TrainConfig, env, make_distance_fn: MakeDistanceFn | None = 
             return (env_state, tracker), None
 
         (env_state, _), _ = jax.lax.scan(step, (env_state, tracker), None, length=t_len)
-        dist = jnp.linalg.norm(env_state.info["achieved_goal"] - env_state.info["goal"], axis=-1)
+        achieved = env_state.info["achieved_goal"]
+        dist = jnp.linalg.norm(achieved - env_state.info["goal"], axis=-1)
+        return {"final_dist": dist, "success": dist <= eval_thr,
+                "success_strict": dist <= env.reward_threshold, "final_achieved": achieved}
+
+    def evaluate(ts: TrainState) -> dict:
+        """The in-loop evaluation: `eval_episodes` episodes toward the env's fixed
+        (evaluation) goal, whatever the training goal setting."""
+        num = cfg.eval_episodes
+        keys = jax.random.split(jax.random.fold_in(ts.key, 7), num)
+        goals = jax.vmap(env.fixed_goal)(jax.random.split(keys[0], num))
+        per = evaluate_goals(ts, goals)
         return {
-            "eval/success": jnp.mean(dist <= eval_thr),
-            "eval/success_strict": jnp.mean(dist <= env.reward_threshold),
-            "eval/final_dist": jnp.mean(dist),
+            "eval/success": jnp.mean(per["success"]),
+            "eval/success_strict": jnp.mean(per["success_strict"]),
+            "eval/final_dist": jnp.mean(per["final_dist"]),
         }
 
     # ---- warm-up and init ---------------------------------------------------------------------
@@ -572,7 +588,7 @@ def make_train(cfg: TrainConfig, env, make_distance_fn: MakeDistanceFn | None = 
         return jax.lax.scan(lambda s, _: epoch(s), ts, None, length=num_epochs)
 
     return Trainer(init, epoch, train, evaluate, num_epochs, cfg.steps_per_epoch(env),
-                   cfg.warmup_steps(env))
+                   cfg.warmup_steps(env), evaluate_goals)
 
 
 __all__ = ["TRACED_FIELDS", "HParams", "MakeDistanceFn", "TrainState", "Trainer", "Tracker",

@@ -381,6 +381,20 @@ def test_cli_train_writes_config_metrics_and_plots(tmp_path):
     bad = subprocess.run([sys.executable, "-m", "beag_jax.cli", "train", "--env", "nope"],
                          capture_output=True, text=True, timeout=120)
     assert bad.returncode != 0 and "valid names" in (bad.stderr + bad.stdout)
+    # `beag eval --coverage` maps success per tile from the last checkpoint (Figure 6).
+    ev = [sys.executable, "-m", "beag_jax.cli", "eval", str(out)]
+    res = subprocess.run(ev + ["--coverage", "--tile", "8", "--goals-per-tile", "2"],
+                         capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0, res.stderr[-2000:]
+    cov = json.load(open(out / "coverage.json"))
+    assert len(cov["tiles"]) == 7 and cov["tiles_skipped"] == 2 and cov["seeds"] == [0]
+    # (the last checkpoint: epoch 3 was interrupted before its checkpoint was due)
+    assert cov["epoch"] == 2 and (out / "coverage.png").exists()
+    assert all(0.0 <= t["success"][0] <= 1.0 for t in cov["tiles"])
+    for args, says in ((["--tile", "8"], "go with --coverage"),
+                       (["--coverage", "--goals-per-tile", "0"], "goals_per_tile=0")):
+        bad = subprocess.run(ev + args, capture_output=True, text=True, timeout=300)
+        assert bad.returncode != 0 and says in bad.stderr + bad.stdout, bad.stderr[-1000:]
 
 
 _SHARD_SCRIPT = r"""
