@@ -2,6 +2,6 @@
 # Device-tool call 8 (one 10-minute call, all of it training): Reacher3D-wall, paper preset,
 # 5 seeds x 40 envs at one update per env step, 80 episodes per epoch (2 rounds of the 40
 # envs), stopping before an epoch that would overrun BUDGET_S (default 530 s).
-# Into $OUT/reacher3d_wall_e40.
+# Into $OUT/reacher3d_wall_e40.tar.gz.
 bash experiments/gpu_train.sh reacher3d_wall_e40 reacher3d-wall "${BUDGET_S:-530}" --seeds 5 \
   --config.num-envs 40 --config.updates-per-env-step 1.0 --config.episodes-per-epoch 80

@@ -29,3 +29,10 @@ e2e() {  # seconds, then bench_train arguments
   timeout "$t" python3 benchmarks/bench_train.py --env antmaze-u --episode-length 200 \
     --updates-per-env-step 0.5 --ablate --out $R "$@" 2>&1 | grep '^{' | cut -c 230-800
 }
+
+# A run directory under runs/ as one file, $OUT/NAME.tar.gz (checkpoints and TensorBoard events
+# left out): the device tool brings back at most 8 files a call, fewer than a run directory has.
+pack_run() {  # NAME
+  tar -czf "$OUT/$1.tar.gz" -C runs --exclude="$1/checkpoints" --exclude="$1/tb" "$1" \
+    && echo "packed runs/$1 into \$OUT/$1.tar.gz"
+}

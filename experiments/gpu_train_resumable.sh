@@ -3,7 +3,8 @@
 # The run directory (checkpoints included) and JAX's compilation cache live under runs/, which
 # git ignores, so the device tool keeps them between calls on a warm machine: the first call
 # starts the run, each later one resumes it (recompiling from the cache) for BUDGET_S more
-# seconds. Everything but the checkpoints is copied to $OUT/NAME after each call.
+# seconds. Everything but the checkpoints and TensorBoard events is packed into
+# $OUT/NAME.tar.gz after each call (gpu_setup.sh's pack_run).
 #   bash experiments/gpu_train_resumable.sh NAME ENV BUDGET_S [extra beag train args...]
 # (the extra args only count when the run starts). If the machine went cold between calls,
 # runs/ is gone and the run starts afresh: the output says which happened.
@@ -21,9 +22,5 @@ else
 fi
 python3 -m beag_jax.cli train "${args[@]}" 2>&1 | grep -v -i -E "warn|warp" | tr '\r' '\n' \
   | tail -25
-mkdir -p $OUT/$name
-for f in $run/*; do
-  case $(basename $f) in checkpoints|graphs|tb) ;; *) cp -r $f $OUT/$name/ ;; esac
-done
-tar -czf $OUT/${name}_graphs.tar.gz -C $run graphs
+pack_run "$name"
 du -sh $run

@@ -130,7 +130,16 @@ def summarize(run_dir: str) -> str:
         lines.append(f"- stopped after {last_epoch} of {meta['num_epochs']} epochs (a time budget "
                      "or epoch limit; this run predates run_info's reason field)")
     lines.append("")
-    for png in ("success.png", "graph.png", "attempts.png"):
+    cov = os.path.join(run_dir, "coverage.json")
+    if os.path.exists(cov):  # `beag eval --coverage` (paper Figure 6)
+        c = json.load(open(cov))
+        per_tile = np.mean([t["success"] for t in c["tiles"]], axis=1)
+        lines.insert(-1, f"- success per tile (`beag eval --coverage`, epoch {c['epoch']}, "
+                         f"{len(c['tiles'])} tiles of side {c['tile']}, {c['goals_per_tile']} "
+                         f"goals each, mean of {len(c['seeds'])} seeds): mean "
+                         f"{per_tile.mean():.2f}, lowest tile {per_tile.min():.2f}, "
+                         f"tiles at >= 0.9: {int(np.sum(per_tile >= 0.9))}")
+    for png in ("success.png", "graph.png", "attempts.png", "coverage.png"):
         if os.path.exists(os.path.join(run_dir, png)):
             lines.append(f"![{name} {png}]({rel}/{png})")
     lines.append("")
