@@ -235,3 +235,58 @@ def test_bfloat16_compute_keeps_float32_params_and_tracks_float32_losses(point_e
         assert float(out["bfloat16"][k]) == pytest.approx(float(out["float32"][k]), rel=0.05), k
     with pytest.raises(ValueError, match="compute_dtype='float16'"):
         make_agent(AgentConfig(networks=NetworkConfig(compute_dtype="float16")), point_env)
+
+
+def _mlp64(layers: dict, x: np.ndarray) -> np.ndarray:
+    """A flax MLP's forward pass in float64 numpy (ReLU between Dense_0 ... Dense_L)."""
+    names = sorted(layers, key=lambda s: int(s.split("_")[1]))
+    for i, name in enumerate(names):
+        x = x @ np.asarray(layers[name]["kernel"], np.float64) + np.asarray(
+            layers[name]["bias"], np.float64)
+        if i < len(names) - 1:
+            x = np.maximum(x, 0.0)
+    return x
+
+
+@pytest.mark.parametrize("precision, rtol", [("highest", 1e-5), ("default", 2e-2)])
+def test_losses_of_real_networks_match_a_float64_reference(point_env, key, precision, rtol):
+    """The TD3 losses of real (random) networks against a float64 numpy re-implementation, at
+    JAX's default matmul precision and at 'highest' (what JAX_DEFAULT_MATMUL_PRECISION sets).
+    On this CPU both are float32 matmuls; on a GPU 'default' may be TF32, ~1e-3 relative
+    error per matmul, hence its tolerance."""
+    env, gamma, a_max = point_env, 0.98, float(point_env.action_max)
+    agent = make_agent(AgentConfig(networks=dataclasses.replace(
+        AgentConfig().networks, hidden=(64, 64))), env)
+    k_a, k_c, k_t, k_b = jax.random.split(key, 4)
+    actor = agent.nets.actor_init(k_a)
+    critic, target_critic = agent.nets.critic_init(k_c), agent.nets.critic_init(k_t)
+    batch = _batch(k_b, env, n=256)
+    with jax.default_matmul_precision(precision):
+        c_loss, _ = jax.jit(L.critic_loss, static_argnums=(5, 6, 7, 8))(
+            critic, actor, target_critic, batch, key, agent.nets, gamma, 60.0, 0.0)
+        a_loss, _ = jax.jit(L.actor_loss, static_argnums=(3, 4, 5, 6))(
+            actor, critic, batch, agent.nets, gamma, 0.05, a_max)
+
+    b = jax.tree.map(lambda x: np.asarray(x, np.float64), batch)
+
+    def act(obs, goal):  # relative goal: phi(s) is the point's position, obs[:, :2]
+        return a_max * np.tanh(_mlp64(actor["params"], np.concatenate([obs, goal - obs[:, :2]],
+                                                                       -1)))
+
+    def dists(params, obs, goal, a):  # (B, 2): the two heads of the ensemble
+        x = np.concatenate([obs, goal, a / a_max], -1)
+        ens = params["params"]["VmapMLP_0"]
+        return np.concatenate([_mlp64(jax.tree.map(lambda p, i=i: p[i], ens), x)
+                               for i in range(2)], -1)
+
+    def q(d):
+        return -(1 - gamma ** d) / (1 - gamma)
+
+    y = b.reward + gamma * q(dists(target_critic, b.next_obs, b.goal,
+                                   act(b.next_obs, b.goal))).min(-1)
+    y = np.clip(y, -60.0, 0.0)
+    want_c = ((q(dists(critic, b.obs, b.goal, b.action)) - y[:, None]) ** 2).mean(0).sum()
+    pi = act(b.obs, b.goal)
+    want_a = -q(dists(critic, b.obs, b.goal, pi))[:, 0].mean() + 0.05 * ((pi / a_max) ** 2).mean()
+    np.testing.assert_allclose(float(c_loss), want_c, rtol=rtol)
+    np.testing.assert_allclose(float(a_loss), want_a, rtol=rtol)
