@@ -84,10 +84,13 @@ def coverage(trainer, state, tiles: Tiles, max_episodes_per_call: int = 4096) ->
 def write_coverage(run_dir: str, env, tiles: Tiles, result: dict, seeds: list[int],
                    epoch: int, env_steps: int | None, tile: float) -> list[str]:
     """coverage.json and coverage.png (the mean over seeds) in `run_dir`."""
+    layout = getattr(env, "layout", None)
+    start = [float(x) for x in getattr(layout, "start", (0.0, 0.0))]
     out_json = os.path.join(run_dir, "coverage.json")
     with open(out_json, "w") as f:
         json.dump({
             "env": env.name, "epoch": epoch, "env_steps_per_seed": env_steps, "tile": tile,
+            "start": start, "eval_goals": np.asarray(env.eval_goals).tolist(),
             "goals_per_tile": int(tiles.goals.shape[1]), "tiles_skipped": tiles.skipped,
             "seeds": seeds, "success_rule": f"final distance <= {env.eval_success_threshold}",
             "tiles": [{"low": lo.tolist(), "high": hi.tolist(),
@@ -96,13 +99,4 @@ def write_coverage(run_dir: str, env, tiles: Tiles, result: dict, seeds: list[in
         }, f, indent=1)
     from beag_jax.plots import coverage_figure
 
-    layout = getattr(env, "layout", None)
-    walls = getattr(layout, "walls_array", None)
-    start = getattr(layout, "start", (0.0, 0.0))
-    title = (f"{env.name}: success per tile ({tiles.goals.shape[1]} goals each)\n"
-             f"mean of {len(seeds)} seeds, epoch {epoch}"
-             + (f", {env_steps:,} env steps per seed" if env_steps is not None else ""))
-    png = coverage_figure(tiles.low, tiles.high, result["success"].mean(0), walls,
-                          start, np.asarray(env.eval_goals), title,
-                          os.path.join(run_dir, "coverage.png"))
-    return [out_json, png]
+    return [out_json, coverage_figure(run_dir, getattr(layout, "walls_array", None))]

@@ -4,6 +4,7 @@ where subgoal attempts went (Figure 1) and success per region (Figure 6, `beag_j
 from __future__ import annotations
 
 import glob
+import json
 import os
 
 import matplotlib
@@ -117,11 +118,19 @@ def attempts_figure(run_dir: str, walls: np.ndarray | None = None, out: str | No
     return out
 
 
-def coverage_figure(low: np.ndarray, high: np.ndarray, success: np.ndarray,
-                    walls: np.ndarray | None, start, goals: np.ndarray, title: str,
-                    out: str) -> str:
-    """Success per tile (paper Figure 6): tiles (T, 2) corners coloured by `success` (T,),
-    walls over them, the start and the evaluation goal(s) marked."""
+def coverage_figure(run_dir: str, walls: np.ndarray | None = None,
+                    out: str | None = None) -> str | None:
+    """Success per tile (paper Figure 6) from RUN_DIR/coverage.json (`beag eval --coverage`):
+    each tile coloured by its success rate averaged over seeds, walls over them, the start
+    and the evaluation goal(s) marked. None when there is no coverage.json."""
+    path = os.path.join(run_dir, "coverage.json")
+    if not os.path.exists(path):
+        return None
+    with open(path) as f:
+        cov = json.load(f)
+    low = np.array([t["low"] for t in cov["tiles"]])
+    high = np.array([t["high"] for t in cov["tiles"]])
+    success = np.array([np.mean(t["success"]) for t in cov["tiles"]])
     fig, ax = plt.subplots(figsize=(4.6, 4.4))
     cmap = plt.get_cmap("viridis")
     for lo, hi, v in zip(low, high, success, strict=True):
@@ -129,9 +138,12 @@ def coverage_figure(low: np.ndarray, high: np.ndarray, success: np.ndarray,
     if walls is not None:
         for x0, x1, y0, y1 in walls:
             ax.add_patch(mpatches.Rectangle((x0, y0), x1 - x0, y1 - y0, color="0.6"))
+    start, goals = cov.get("start", (0.0, 0.0)), np.asarray(cov.get("eval_goals", []))
     ax.scatter([start[0]], [start[1]], marker="o", c="w", edgecolors="k", s=40, label="start",
                zorder=3)
-    ax.scatter(*goals.T, marker="*", c="tab:red", s=90, label="evaluation goal", zorder=3)
+    if goals.size:
+        ax.scatter(*goals.reshape(-1, 2).T, marker="*", c="tab:red", s=90,
+                   label="evaluation goal", zorder=3)
     fig.colorbar(plt.cm.ScalarMappable(cmap=cmap, norm=plt.Normalize(0, 1)), ax=ax,
                  label="success rate")
     ax.set_xlim(low[:, 0].min(), high[:, 0].max())
@@ -140,8 +152,12 @@ def coverage_figure(low: np.ndarray, high: np.ndarray, success: np.ndarray,
     ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=2,
               frameon=False)
     _label_axes(ax, 2)
-    ax.set_title(title, fontsize=8)
+    steps = cov.get("env_steps_per_seed")
+    ax.set_title(f"{cov['env']}: success per tile ({cov['goals_per_tile']} goals each)\n"
+                 f"mean of {len(cov['seeds'])} seeds, epoch {cov['epoch']}"
+                 + (f", {steps:,} env steps per seed" if steps is not None else ""), fontsize=8)
     fig.tight_layout()
+    out = out or os.path.join(run_dir, "coverage.png")
     fig.savefig(out, dpi=120)
     plt.close(fig)
     return out
@@ -149,5 +165,6 @@ def coverage_figure(low: np.ndarray, high: np.ndarray, success: np.ndarray,
 
 def plot_run(run_dir: str, walls: np.ndarray | None = None) -> list[str]:
     outs = [success_curve(run_dir)]
-    outs += [p for p in (graph_figure(run_dir, walls), attempts_figure(run_dir, walls)) if p]
+    outs += [p for p in (graph_figure(run_dir, walls), attempts_figure(run_dir, walls),
+                         coverage_figure(run_dir, walls)) if p]
     return outs
