@@ -263,6 +263,12 @@ def benchmark_tables() -> list[str]:
           ["contacts_allocated", "steps_per_s", "jit_s"])
     walls_cost_table(rows, out)
     c_rollout_ratio_table(rows, out)
+    table("Where an MJX env step's time goes (`bench_physics_parts.py`; ms per vmapped call; "
+          "share_*: each forward-pass stage timed alone, as a part of those stages' sum):",
+          "physics_parts", ["env", "integrator", "batch"],
+          ["env_step_ms", "substep_ms", "forward_ms", "share_smooth", "share_collision",
+           "share_constraint", "share_velocity", "share_actuation+acceleration", "share_solver",
+           "efc_rows"])
     table("C MuJoCo `rollout`, one thread, same model:", "env_step_c_mujoco_rollout",
           ["env", "integrator", "batch"], ["steps_per_s"])
     table("Learner update (batch 1024, 3x256 nets; matmul_tflops_f32 is the best square "

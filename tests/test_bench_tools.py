@@ -1,4 +1,5 @@
-"""The benchmarks' launch counter (benchmarks.common.count_kernels) on hand-sized programs."""
+"""The benchmarks' tools: the launch counter (benchmarks.common.count_kernels) on hand-sized
+programs, and the physics breakdown's stages (bench_physics_parts) against MJX's forward."""
 
 import jax
 import jax.numpy as jnp
@@ -19,3 +20,31 @@ def test_loop_bodies_count_once_per_trip():
     per_trip = (six["total"] - three["total"]) / 3
     assert per_trip == int(per_trip) >= 2  # at least the matmul and the tanh + 1
     assert 0 < three["total"] - 3 * per_trip == six["total"] - 6 * per_trip  # the rest is fixed
+
+
+def test_physics_breakdown_stages_in_turn_are_one_forward_pass():
+    """bench_physics_parts times MJX's forward stage by stage: run in turn, its stages must
+    give what mjx.forward gives, or the breakdown times something else."""
+    import numpy as np
+    from mujoco import mjx
+
+    import envs
+    from benchmarks.bench_physics_parts import mid_rollout_batch, stages
+
+    env = envs.make("antmaze-u")
+    d = jax.tree.map(lambda x: x[0], mid_rollout_batch(env, 1, 8).pipeline_state)
+    d = d.replace(qacc=jnp.zeros_like(d.qacc))  # nothing carried over from the rollout
+
+    def in_turn(d):
+        for _, fn in stages(env.mjx_model):
+            d = fn(d)
+        return d
+
+    want = jax.jit(lambda x: mjx.forward(env.mjx_model, x))(d)
+    got = jax.jit(in_turn)(d)
+    # The ant stands on the floor: contact rows carry force, so the solver stage does work.
+    assert int(np.sum(np.abs(np.asarray(want._impl.efc_force)) > 1e-3)) > 0
+    for field in ("qacc", "qfrc_bias", "qacc_smooth", "xpos"):
+        np.testing.assert_allclose(getattr(got, field), getattr(want, field), rtol=1e-5,
+                                   atol=1e-5, err_msg=field)
+    np.testing.assert_allclose(got._impl.efc_force, want._impl.efc_force, rtol=1e-5, atol=1e-5)
