@@ -51,13 +51,16 @@ def _label_axes(ax, k: int) -> None:
     ax.set_ylabel("y", fontsize=8)
 
 
+def _draw_walls(ax, walls: np.ndarray | None) -> None:
+    for x0, x1, y0, y1 in () if walls is None else walls:
+        ax.add_patch(mpatches.Rectangle((x0, y0), x1 - x0, y1 - y0, color="0.6"))
+
+
 def draw_graph(ax, snap: dict, walls: np.ndarray | None, title: str = ""):
     """One graph snapshot: edges, nodes (reached / untried / cut), refined nodes larger."""
     n = int(snap["num_nodes"])
     pos, nb = _plane(snap["pos"][:n]), snap["neighbors"][:n]
-    if walls is not None:
-        for x0, x1, y0, y1 in walls:
-            ax.add_patch(mpatches.Rectangle((x0, y0), x1 - x0, y1 - y0, color="0.6"))
+    _draw_walls(ax, walls)
     segs = [(pos[i], pos[j]) for i in range(n) for j in nb[i] if 0 <= j < n and j > i]
     for a, b in segs:
         ax.plot([a[0], b[0]], [a[1], b[1]], color="0.8", lw=0.5, zorder=1)
@@ -101,9 +104,7 @@ def attempts_figure(run_dir: str, walls: np.ndarray | None = None, out: str | No
     snap = dict(np.load(files[-1]))
     n = int(snap["num_nodes"])
     fig, ax = plt.subplots(figsize=(4, 3.6))
-    if walls is not None:
-        for x0, x1, y0, y1 in walls:
-            ax.add_patch(mpatches.Rectangle((x0, y0), x1 - x0, y1 - y0, color="0.6"))
+    _draw_walls(ax, walls)
     v = snap["visits"][:n]
     sc = ax.scatter(*_plane(snap["pos"][:n]).T, c=v, s=10 + 60 * v / max(v.max(), 1),
                     cmap="viridis")
@@ -135,9 +136,7 @@ def coverage_figure(run_dir: str, walls: np.ndarray | None = None,
     cmap = plt.get_cmap("viridis")
     for lo, hi, v in zip(low, high, success, strict=True):
         ax.add_patch(mpatches.Rectangle(lo, *(hi - lo), color=cmap(float(v)), lw=0))
-    if walls is not None:
-        for x0, x1, y0, y1 in walls:
-            ax.add_patch(mpatches.Rectangle((x0, y0), x1 - x0, y1 - y0, color="0.6"))
+    _draw_walls(ax, walls)
     start, goals = cov.get("start", (0.0, 0.0)), np.asarray(cov.get("eval_goals", []))
     ax.scatter([start[0]], [start[1]], marker="o", c="w", edgecolors="k", s=40, label="start",
                zorder=3)
