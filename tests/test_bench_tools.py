@@ -25,15 +25,20 @@ def test_loop_bodies_count_once_per_trip():
 def test_physics_breakdown_stages_in_turn_are_one_forward_pass():
     """bench_physics_parts times MJX's forward stage by stage: run in turn, its stages must
     give what mjx.forward gives, or the breakdown times something else."""
+    import mujoco
     import numpy as np
     from mujoco import mjx
 
     import envs
-    from benchmarks.bench_physics_parts import mid_rollout_batch, stages
+    from benchmarks.bench_physics_parts import stages
 
     env = envs.make("antmaze-u")
-    d = jax.tree.map(lambda x: x[0], mid_rollout_batch(env, 1, 8).pipeline_state)
-    d = d.replace(qacc=jnp.zeros_like(d.qacc))  # nothing carried over from the rollout
+    # A state the ant has fallen into and stands in, from C MuJoCo (no MJX step to compile).
+    c = mujoco.MjData(env.mj_model)
+    c.ctrl[:] = np.random.default_rng(0).uniform(-30, 30, env.mj_model.nu)
+    for _ in range(40):
+        mujoco.mj_step(env.mj_model, c)
+    d = mjx.put_data(env.mj_model, c).replace(qacc=jnp.zeros(env.mj_model.nv))
 
     def in_turn(d):
         for _, fn in stages(env.mjx_model):
