@@ -19,22 +19,14 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 import envs  # noqa: E402
-from benchmarks.common import emit, row, timed  # noqa: E402
+from benchmarks.common import emit, random_rollout, row, timed  # noqa: E402
 
 
 def bench_env(env, batch: int, steps: int):
     reset = jax.jit(jax.vmap(env.reset))
     state = reset(jax.random.split(jax.random.key(0), batch))
 
-    @jax.jit
-    def rollout(state, key):
-        def f(s, k):
-            a = jax.random.uniform(k, (batch, env.action_size), minval=-env.action_max,
-                                   maxval=env.action_max)
-            return jax.vmap(env.step)(s, a), None
-
-        return jax.lax.scan(f, state, jax.random.split(key, steps))[0].obs
-
+    rollout = random_rollout(env, batch, steps, select=lambda s: s.obs)
     first, run, obs = timed(rollout, state, jax.random.key(1), repeats=2)
     assert bool(jnp.all(jnp.isfinite(obs))), "non-finite observation"
     return first - run, run, batch * steps / run

@@ -37,7 +37,7 @@ import jax.numpy as jnp
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 import envs  # noqa: E402
-from benchmarks.common import emit, row, timed  # noqa: E402
+from benchmarks.common import emit, random_rollout, row, timed  # noqa: E402
 
 
 def stages(m):
@@ -73,17 +73,7 @@ def mid_rollout_batch(env, batch: int, steps: int):
     """`batch` env states after `steps` random-action env steps from resets: contacts with
     the floor (and walls) as a rollout has them."""
     state = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.key(0), batch))
-
-    @jax.jit
-    def run(state, key):
-        def f(s, k):
-            a = jax.random.uniform(k, (batch, env.action_size), minval=-env.action_max,
-                                   maxval=env.action_max)
-            return jax.vmap(env.step)(s, a), None
-
-        return jax.lax.scan(f, state, jax.random.split(key, steps))[0]
-
-    return run(state, jax.random.key(1))
+    return random_rollout(env, batch, steps)(state, jax.random.key(1))
 
 
 def bench(env, batch: int, warm_steps: int, repeats: int) -> dict:

@@ -84,6 +84,21 @@ def timed(fn, *args, repeats: int = 3):
     return first, times[len(times) // 2], out
 
 
+def random_rollout(env, batch: int, steps: int, select=lambda state: state):
+    """A jitted (state, key) -> select(state after `steps` env steps of uniform random
+    actions), for a batch of `batch` env states."""
+    @jax.jit
+    def run(state, key):
+        def f(s, k):
+            a = jax.random.uniform(k, (batch, env.action_size), minval=-env.action_max,
+                                   maxval=env.action_max)
+            return jax.vmap(env.step)(s, a), None
+
+        return select(jax.lax.scan(f, state, jax.random.split(key, steps))[0])
+
+    return run
+
+
 def emit(rows: list[dict], path: str | None):
     for r in rows:
         print(json.dumps(r), flush=True)
