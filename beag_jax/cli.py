@@ -248,10 +248,10 @@ def _eval(argv):
                         "goal space, one episode each from the start (2-D goal spaces)")
     p.add_argument("--tile", type=float, default=None,
                    help="tile side for --coverage (default: the grid's delta0)")
-    p.add_argument("--goals-per-tile", type=int, default=10,
-                   help="goals per tile for --coverage (paper: 10)")
+    p.add_argument("--goals-per-tile", type=int, default=None,
+                   help="goals per tile for --coverage (default 10, as in the paper)")
     a = p.parse_args(argv)
-    if not a.coverage and (a.tile is not None or a.goals_per_tile != 10):
+    if not a.coverage and (a.tile is not None or a.goals_per_tile is not None):
         p.error("--tile and --goals-per-tile go with --coverage")
     if not os.path.exists(os.path.join(a.run_dir, "config.json")):
         p.error(f"run_dir={a.run_dir!r}: no config.json there (not a run directory)")
@@ -259,7 +259,8 @@ def _eval(argv):
 
     try:
         if a.coverage:
-            print("\n".join(coverage_run(a.run_dir, a.tile, a.goals_per_tile)))
+            per_tile = 10 if a.goals_per_tile is None else a.goals_per_tile
+            print("\n".join(coverage_run(a.run_dir, a.tile, per_tile)))
             return
         results = evaluate_run(a.run_dir)
     except ValueError as e:

@@ -22,11 +22,16 @@ from beag_jax.logs import epoch_clock, read_rows  # noqa: E402
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
+def first_epoch(rows, seed, thr=0.9, key="eval/success") -> int | None:
+    """The first epoch where `seed` reached `thr`, or None."""
+    hit = [r["epoch"] for r in rows if r["seed"] == seed and r[key] >= thr]
+    return min(hit) if hit else None
+
+
 def steps_to(rows, seed, thr=0.9, key="eval/success"):
-    for r in sorted((r for r in rows if r["seed"] == seed), key=lambda r: r["epoch"]):
-        if r[key] >= thr:
-            return int(r["train/env_steps"])
-    return None
+    e = first_epoch(rows, seed, thr, key)
+    return None if e is None else next(int(r["train/env_steps"]) for r in rows
+                                       if r["seed"] == seed and r["epoch"] == e)
 
 
 def _graph_text(cfg: dict) -> str:
@@ -67,8 +72,8 @@ def _wall_text(info: dict, clock: dict[int, float], last_epoch: int) -> str:
 
 
 def _at_clock(rows: list[dict], seed: int, clock: dict[int, float]) -> str:
-    hit = [r["epoch"] for r in rows if r["seed"] == seed and r["eval/success"] >= 0.9]
-    return f" ({clock[min(hit)]:,.0f} s)" if hit and min(hit) in clock else ""
+    e = first_epoch(rows, seed)
+    return f" ({clock[e]:,.0f} s)" if e in clock else ""
 
 
 def summarize(run_dir: str) -> str:
@@ -129,26 +134,21 @@ def summarize(run_dir: str) -> str:
     elif last_epoch < meta.get("num_epochs", last_epoch):
         lines.append(f"- stopped after {last_epoch} of {meta['num_epochs']} epochs (a time budget "
                      "or epoch limit; this run predates run_info's reason field)")
-    lines.append("")
     cov = os.path.join(run_dir, "coverage.json")
     if os.path.exists(cov):  # `beag eval --coverage` (paper Figure 6)
         c = json.load(open(cov))
         per_tile = np.mean([t["success"] for t in c["tiles"]], axis=1)
-        lines.insert(-1, f"- success per tile (`beag eval --coverage`, epoch {c['epoch']}, "
-                         f"{len(c['tiles'])} tiles of side {c['tile']}, {c['goals_per_tile']} "
-                         f"goals each, mean of {len(c['seeds'])} seeds): mean "
-                         f"{per_tile.mean():.2f}, lowest tile {per_tile.min():.2f}, "
-                         f"tiles at >= 0.9: {int(np.sum(per_tile >= 0.9))}")
+        lines.append(f"- success per tile (`beag eval --coverage`, epoch {c['epoch']}, "
+                     f"{len(c['tiles'])} tiles of side {c['tile']}, {c['goals_per_tile']} "
+                     f"goals each, mean of {len(c['seeds'])} seeds): mean "
+                     f"{per_tile.mean():.2f}, lowest tile {per_tile.min():.2f}, "
+                     f"tiles at >= 0.9: {int(np.sum(per_tile >= 0.9))}")
+    lines.append("")
     for png in ("success.png", "graph.png", "attempts.png", "coverage.png"):
         if os.path.exists(os.path.join(run_dir, png)):
             lines.append(f"![{name} {png}]({rel}/{png})")
     lines.append("")
     return "\n".join(lines)
-
-
-def _first_epoch(rows, seed, thr):
-    hit = [r["epoch"] for r in rows if r["seed"] == seed and r["eval/success"] >= thr]
-    return min(hit) if hit else None
 
 
 def schedule_table(runs: list[str]) -> list[str]:
@@ -187,7 +187,7 @@ def schedule_table(runs: list[str]) -> list[str]:
 
             def at(thr):
                 """(seeds that got there, median env steps (gradient steps), median clock)."""
-                hit = {s: e for s in seeds if (e := _first_epoch(rows, s, thr)) is not None}
+                hit = {s: e for s in seeds if (e := first_epoch(rows, s, thr)) is not None}
                 if not hit:
                     return "0", "not reached", "-"
                 med = float(np.median([steps[(s, e)] for s, e in hit.items()]))
