@@ -1,0 +1,12 @@
+#!/usr/bin/env bash
+# Device-tool call 23, for a session left with about 700 s of device time (a start included):
+# gpu_call22's rows (issue 4's learner at 8 and 64 seeds; issue 2's AntMaze-U at 4096 envs with
+# and without walls, then 1 and 1024 envs), then issue 5's end-to-end AntMaze-U row with time
+# shares at 8 seeds x 128 envs (gpu_call14's first row without its 1-seed half). Timeouts sum
+# to 415 s; each row is written as measured.
+source benchmarks/gpu_setup.sh
+timeout 70 python3 benchmarks/bench_update.py --seeds 8 64 --inner 20 --schedule static --out $R 2>&1 \
+  | grep '^{' | cut -c 230-600
+env_row 55 --envs antmaze-u --batches 4096 --plain
+env_row 60 --envs antmaze-u --batches 1 1024
+e2e 230 --seeds 8 --num-envs 128 --episodes 128
