@@ -234,6 +234,7 @@ def benchmark_tables() -> list[str]:
                 "xla_flags": "-", "batched_seeds": "-", "batched_per_query_ms_same_window": "-",
                 "networkx_over_batched_per_query": "-",
                 "physics": "mjx.step", "max_geom_pairs_read": "-", "contacts_allocated": "-"}
+    out += targets_table(rows, defaults_all)
 
     def table(title, name, keys, values, per_commit=False, missing=None):
         """One row per configuration `keys` (and commit, if `per_commit`: a before/after
@@ -261,8 +262,15 @@ def benchmark_tables() -> list[str]:
           "env_step",
           ["env", "integrator", "physics", "max_geom_pairs_read", "batch"],
           ["contacts_allocated", "steps_per_s", "jit_s"])
-    walls_cost_table(rows, out)
-    c_rollout_ratio_table(rows, out)
+    _pair_table(out, "Walls cost (issue 2's target: at most 1.3x): env steps/s without walls "
+                "over with them, at one commit on one card, each pair measured together:",
+                walls_cost_pairs(rows), ["env", "integrator", "physics", "max_geom_pairs_read",
+                                         "batch"],
+                ("steps_per_s_walls", "steps_per_s_no_walls", "walls_cost"), inverse=True)
+    _pair_table(out, "The env against C MuJoCo's `mujoco.rollout` on one thread, same model, "
+                "same run (issue 2's CPU target: at least 1x):", c_rollout_pairs(rows),
+                ["env", "integrator", "physics", "batch"],
+                ("steps_per_s", "c_rollout_1_thread_steps_per_s", "env_over_c_rollout"))
     table("Where an MJX env step's time goes (`bench_physics_parts.py`; ms per vmapped call; "
           "share_*: each forward-pass stage timed alone, as a part of those stages' sum):",
           "physics_parts", ["env", "integrator", "batch"],
@@ -332,9 +340,9 @@ def benchmark_tables() -> list[str]:
     return out
 
 
-def walls_cost_table(rows: list[dict], out: list[str]) -> None:
-    """Issue 2's walls ratio: the ant without walls over the same maze with them, from rows at
-    one commit (same card, integrator, physics and batch)."""
+def walls_cost_pairs(rows: list[dict]) -> list[tuple[dict, dict]]:
+    """Issue 2's walls ratio: (maze row, the same ant without walls) pairs from rows at one
+    commit (same card, integrator, physics and batch)."""
     def base(env):  # rows before the label named its maze called it "ant-no-walls"
         return "antmaze-u" if env == "ant-no-walls" else env.removesuffix("-no-walls")
 
@@ -342,31 +350,99 @@ def walls_cost_table(rows: list[dict], out: list[str]) -> None:
         return (r["device_kind"], r.get("git_sha"), base(r["env"]), r.get("integrator"),
                 r.get("physics", "mjx.step"), r["batch"])
 
-    pairs = _same_run_pairs(
+    return _same_run_pairs(
         [r for r in rows if r["name"] == "env_step"],
         is_row=lambda r: base(r["env"]) == r["env"], is_ref=lambda r: base(r["env"]) != r["env"],
         row_key=key, ref_key=key)
-    _pair_table(out, "Walls cost (issue 2's target: at most 1.3x): env steps/s without walls "
-                "over with them, at one commit on one card, each pair measured together:", pairs,
-                ["env", "integrator", "physics", "max_geom_pairs_read", "batch"],
-                ("steps_per_s_walls", "steps_per_s_no_walls", "walls_cost"), inverse=True)
 
 
-def c_rollout_ratio_table(rows: list[dict], out: list[str]) -> None:
-    """Issue 2's CPU target: the env (jitted, vmapped, both cores) at least as fast as C
-    MuJoCo's `mujoco.rollout` on one core on the same model, both from one benchmark run."""
+def c_rollout_pairs(rows: list[dict]) -> list[tuple[dict, dict]]:
+    """Issue 2's CPU target: (env row, C MuJoCo `mujoco.rollout` on one core on the same model)
+    pairs, both from one benchmark run (the env jitted, vmapped, on both cores)."""
     def key(r):
         return (r["device_kind"], r.get("git_sha"), r["env"], r.get("integrator"))
 
-    pairs = _same_run_pairs(
+    return _same_run_pairs(
         [r for r in rows if r["name"] in ("env_step", "env_step_c_mujoco_rollout")],
         is_row=lambda r: r["name"] == "env_step" and r["batch"] >= 16,
         is_ref=lambda r: r["name"] == "env_step_c_mujoco_rollout",
         row_key=lambda r: (*key(r), r.get("physics"), r["batch"]), ref_key=key)
-    _pair_table(out, "The env against C MuJoCo's `mujoco.rollout` on one thread, same model, "
-                "same run (issue 2's CPU target: at least 1x):", pairs,
-                ["env", "integrator", "physics", "batch"],
-                ("steps_per_s", "c_rollout_1_thread_steps_per_s", "env_over_c_rollout"))
+
+
+# Each speed target an issue names: (issue, target, the rows or pairs it reads, their value,
+# whether higher is better, threshold, the columns that say which configuration a row ran).
+def _ratio(pair, inverse=False):
+    a, b = pair[0]["steps_per_s"], pair[1]["steps_per_s"]
+    return b / a if inverse else a / b
+
+
+TARGETS = [
+    ("2", "walls cost <= 1.3x the same ant without walls, batch >= 64 (CPU and GPU)",
+     lambda rows: [p for p in walls_cost_pairs(rows) if p[0]["batch"] >= 64],
+     lambda p: _ratio(p, inverse=True), False, 1.3, ["env", "integrator", "physics", "batch"]),
+    ("2", "CPU: AntMaze-U >= 1x C MuJoCo's `mujoco.rollout` on one core, same model",
+     lambda rows: [p for p in c_rollout_pairs(rows) if p[0]["env"] == "antmaze-u"],
+     _ratio, True, 1.0, ["physics", "batch"]),
+    ("2", "one H100: AntMaze-U >= 1M env steps/s at 4096-16384 envs",
+     lambda rows: [r for r in rows if r["name"] == "env_step" and r["env"] == "antmaze-u"
+                   and 4096 <= r["batch"] <= 16384],
+     lambda r: r["steps_per_s"], True, 1e6, ["integrator", "physics", "batch"]),
+    ("3", "one H100: FindPath at 1,024 nodes for 64 seeds < 1 ms",
+     lambda rows: [r for r in rows if r["name"] == "find_path" and r.get("capacity") == 1024
+                   and r.get("seeds") == 64],
+     lambda r: r["run_ms"], False, 1.0, ["shortest_path", "sweeps_per_check", "dispatch"]),
+    ("3", "CPU: FindPath >= 10x networkx per query at 1,024 nodes",
+     lambda rows: [r for r in rows if r["name"] == "find_path_networkx"
+                   and r.get("capacity") == 1024],
+     lambda r: max(r.get("networkx_over_find_path") or 0,
+                   r.get("networkx_over_batched_per_query") or 0),
+     True, 10.0, ["shortest_path", "dispatch", "batched_seeds"]),
+    ("4", "one H100: >= 250 updates/s at 64 seeds x batch 1024",
+     lambda rows: [r for r in rows if r["name"] == "agent_update" and r["seeds"] == 64],
+     lambda r: r["updates_per_s"], True, 250.0, ["precision", "dtype", "schedule"]),
+    ("4", "one H100: >= 40% of the measured matmul rate, 64 seeds",
+     lambda rows: [r for r in rows if r["name"] == "agent_update" and r["seeds"] == 64],
+     lambda r: r["fraction_of_matmul"], True, 0.4, ["precision", "dtype", "schedule"]),
+    ("5", "one H100: end to end >= 20K env steps/s summed over 8+ seeds",
+     lambda rows: [r for r in rows if r["name"] == "train_epoch" and r["seeds"] >= 8
+                   and r["env"].startswith("antmaze")],
+     lambda r: r["env_steps_per_s"], True, 20000.0,
+     ["env", "seeds", "num_envs", "updates_per_env_step", "physics"]),
+]
+
+
+def targets_table(rows: list[dict], defaults: dict) -> list[str]:
+    """Per target and card: the best and the worst measured row (a pair for ratios) and
+    whether the best meets the target; the tables below hold every row. A target for one
+    H100 lists the GPU cards, one for the CPU the CPU. `defaults`: what a column an older row
+    lacks stood for."""
+    out = ["Targets at a glance: for each speed target an issue names, the best and the worst "
+           "row measured on each card (all rows are in the tables below; a target that names an "
+           "H100 is met only by an H100 row, and lists GPU rows only):", "",
+           "| issue | target | card | rows | best | its configuration, commit | worst | met |",
+           "|---|---|---|---|---|---|---|---|"]
+
+    def fmt(v):
+        return f"{v:,.0f}" if abs(v) >= 100 else f"{v:.3g}"
+
+    for issue, what, select, value, higher, thr, cols in TARGETS:
+        by_card: dict[str, list] = {}
+        for item in select(rows):
+            r = item[0] if isinstance(item, tuple) else item
+            on_cpu = r["device_kind"].startswith("cpu")
+            if (what.startswith("one H100") and on_cpu) or (what.startswith("CPU") and not on_cpu):
+                continue
+            by_card.setdefault(r["device_kind"], []).append((value(item), r))
+        for card, vals in by_card.items():
+            vals.sort(key=lambda vr: vr[0], reverse=higher)
+            (best, r), (worst, _) = vals[0], vals[-1]
+            met = best >= thr if higher else best <= thr
+            if "H100" in what and "H100" not in card:
+                met = False
+            conf = ", ".join(f"{c} {r.get(c, defaults.get(c, '-'))}" for c in cols)
+            out.append(f"| {issue} | {what} | {card} | {len(vals)} | {fmt(best)} | {conf}, "
+                       f"{r.get('git_sha', '')} | {fmt(worst)} | {'yes' if met else 'no'} |")
+    return out + [""]
 
 
 def _same_run_pairs(rows, is_row, is_ref, row_key, ref_key) -> list[tuple[dict, dict]]:
