@@ -57,7 +57,7 @@ def actor_loss(
 ):
     """L_pi = -mean Q_1(s, g, pi(s, g)) + action_l2 * mean (pi(s, g) / a_max)^2."""
     a = nets.actor_apply(actor_params, batch.obs, batch.goal)
-    q1 = q_from_distance(nets.critic_apply(critic_params, batch.obs, batch.goal, a), gamma)[..., 0]
+    q1 = q_from_distance(nets.critic1_apply(critic_params, batch.obs, batch.goal, a), gamma)
     l2 = jnp.mean((a / action_max) ** 2)
     loss = -jnp.mean(q1) + action_l2 * l2
     return loss, {"actor/loss": loss, "actor/action_l2": l2, "actor/q_pi": jnp.mean(q1)}

@@ -31,6 +31,10 @@ class MLP(nn.Module):
 class TwinCritic(nn.Module):
     """Two independent distance heads evaluated as one batched ensemble: (..., 2)."""
 
+    # flax's name for the vmapped MLP: params["params"][TWINS] holds both twins' layers
+    # stacked on a leading axis of 2.
+    TWINS = "VmapMLP_0"
+
     hidden: Sequence[int]
     dtype: str = "float32"
 
@@ -73,6 +77,7 @@ class Networks(NamedTuple):
     actor_apply: Callable  # (params, obs, goal) -> action in [-a_max, a_max]
     critic_init: Callable
     critic_apply: Callable  # (params, obs, goal, action) -> (..., 2) distances
+    critic1_apply: Callable  # (params, obs, goal, action) -> (...,) the first twin's distance
 
 
 def make_networks(
@@ -85,6 +90,7 @@ def make_networks(
 ) -> Networks:
     actor = MLP(cfg.hidden, action_size, cfg.compute_dtype)
     critic = TwinCritic(cfg.hidden, cfg.compute_dtype)
+    twin = MLP(cfg.hidden, 1, cfg.compute_dtype)
 
     def actor_input(obs, goal):
         g = goal - achieved_goal(obs) if cfg.relative_goal else goal
@@ -93,8 +99,17 @@ def make_networks(
     def actor_apply(params, obs, goal):
         return action_max * jnp.tanh(actor.apply(params, actor_input(obs, goal)))
 
+    def critic_input(obs, goal, action):
+        return jnp.concatenate([obs, goal, action / action_max], -1)
+
     def critic_apply(params, obs, goal, action):
-        return critic.apply(params, jnp.concatenate([obs, goal, action / action_max], -1))
+        return critic.apply(params, critic_input(obs, goal, action))
+
+    def critic1_apply(params, obs, goal, action):
+        # TD3's actor loss reads Q_1 only: evaluating the twins as one ensemble there would
+        # run (and back-propagate through) the second twin for a zero cotangent.
+        first = jax.tree.map(lambda p: p[0], params["params"][TwinCritic.TWINS])
+        return twin.apply({"params": first}, critic_input(obs, goal, action))[..., 0]
 
     def actor_init(key):
         return actor.init(key, jnp.zeros((1, obs_size + goal_size)))
@@ -102,4 +117,4 @@ def make_networks(
     def critic_init(key):
         return critic.init(key, jnp.zeros((1, obs_size + goal_size + action_size)))
 
-    return Networks(actor_init, actor_apply, critic_init, critic_apply)
+    return Networks(actor_init, actor_apply, critic_init, critic_apply, critic1_apply)

@@ -31,6 +31,8 @@ def _const_nets(actor_out, critic_d):
         critic_init=None,
         critic_apply=lambda p, o, g, a: jnp.broadcast_to(
             jnp.asarray(critic_d) * p["scale"], o.shape[:-1] + (2,)),
+        critic1_apply=lambda p, o, g, a: jnp.broadcast_to(
+            jnp.asarray(critic_d)[0] * p["scale"], o.shape[:-1]),
     )
 
 
@@ -64,6 +66,33 @@ def test_actor_loss_hand_worked():
                            action_max=4.0)
     # -Q1 = 1, l2 = (2/4)^2 = 0.25
     np.testing.assert_allclose(loss, 1.0 + 0.1 * 0.25, rtol=1e-6)
+
+
+def test_first_twin_alone_matches_the_ensemble_and_its_actor_gradient(point_env, key):
+    """`critic1_apply` (what the actor's loss reads) is the ensemble's first head, and the actor's
+    gradient through it equals the gradient through the whole ensemble's first output."""
+    env = point_env
+    agent = make_agent(AgentConfig(networks=dataclasses.replace(
+        AgentConfig().networks, hidden=(32, 32))), env)
+    k_a, k_c, k_b = jax.random.split(key, 3)
+    actor, critic = agent.nets.actor_init(k_a), agent.nets.critic_init(k_c)
+    batch = _batch(k_b, env, n=64)
+    both = agent.nets.critic_apply(critic, batch.obs, batch.goal, batch.action)
+    first = agent.nets.critic1_apply(critic, batch.obs, batch.goal, batch.action)
+    assert first.shape == both.shape[:-1]
+    np.testing.assert_allclose(first, both[..., 0], rtol=1e-5, atol=1e-6)
+
+    def via_ensemble(actor_params):
+        a = agent.nets.actor_apply(actor_params, batch.obs, batch.goal)
+        return jnp.mean(agent.nets.critic_apply(critic, batch.obs, batch.goal, a)[..., 0])
+
+    def via_first(actor_params):
+        a = agent.nets.actor_apply(actor_params, batch.obs, batch.goal)
+        return jnp.mean(agent.nets.critic1_apply(critic, batch.obs, batch.goal, a))
+
+    g_ens, g_first = jax.grad(via_ensemble)(actor), jax.grad(via_first)(actor)
+    jax.tree.map(lambda x, y: np.testing.assert_allclose(x, y, rtol=1e-4, atol=1e-7), g_ens,
+                 g_first)
 
 
 def _filled_buffer(key, episodes=6, t_len=20, num_envs=2, capacity=6):
