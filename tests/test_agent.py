@@ -11,7 +11,7 @@ import envs
 from beag_jax import buffer as B
 from beag_jax import losses as L
 from beag_jax.agent import AgentConfig, make_agent
-from beag_jax.networks import Networks, distance_from_q, q_from_distance
+from beag_jax.networks import Networks, TwinCritic, distance_from_q, q_from_distance
 
 
 def test_distance_q_mapping_and_inverse():
@@ -304,7 +304,7 @@ def test_losses_of_real_networks_match_a_float64_reference(point_env, key, preci
 
     def dists(params, obs, goal, a):  # (B, 2): the two heads of the ensemble
         x = np.concatenate([obs, goal, a / a_max], -1)
-        ens = params["params"]["VmapMLP_0"]
+        ens = params["params"][TwinCritic.TWINS]
         return np.concatenate([_mlp64(jax.tree.map(lambda p, i=i: p[i], ens), x)
                                for i in range(2)], -1)
 
