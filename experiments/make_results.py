@@ -13,6 +13,8 @@ import json
 import os
 import re
 import sys
+from collections.abc import Callable
+from typing import NamedTuple
 
 import numpy as np
 
@@ -369,45 +371,58 @@ def c_rollout_pairs(rows: list[dict]) -> list[tuple[dict, dict]]:
         row_key=lambda r: (*key(r), r.get("physics"), r["batch"]), ref_key=key)
 
 
-# Each speed target an issue names: (issue, target, the rows or pairs it reads, their value,
-# whether higher is better, threshold, the columns that say which configuration a row ran).
+class Target(NamedTuple):
+    """A speed target an issue names."""
+
+    issue: str
+    what: str
+    card: str  # "cpu", "H100" (GPU rows are listed, only an H100's can meet it) or "any"
+    select: Callable  # rows -> the rows (or (row, reference) pairs) it reads
+    value: Callable  # one of those -> the number compared with `threshold`
+    higher: bool  # whether higher is better
+    threshold: float
+    cols: list[str]  # the columns that say which configuration a row ran
+
+
 def _ratio(pair, inverse=False):
     a, b = pair[0]["steps_per_s"], pair[1]["steps_per_s"]
     return b / a if inverse else a / b
 
 
 TARGETS = [
-    ("2", "walls cost <= 1.3x the same ant without walls, batch >= 64 (CPU and GPU)",
-     lambda rows: [p for p in walls_cost_pairs(rows) if p[0]["batch"] >= 64],
-     lambda p: _ratio(p, inverse=True), False, 1.3, ["env", "integrator", "physics", "batch"]),
-    ("2", "CPU: AntMaze-U >= 1x C MuJoCo's `mujoco.rollout` on one core, same model",
-     lambda rows: [p for p in c_rollout_pairs(rows) if p[0]["env"] == "antmaze-u"],
-     _ratio, True, 1.0, ["physics", "batch"]),
-    ("2", "one H100: AntMaze-U >= 1M env steps/s at 4096-16384 envs",
-     lambda rows: [r for r in rows if r["name"] == "env_step" and r["env"] == "antmaze-u"
-                   and 4096 <= r["batch"] <= 16384],
-     lambda r: r["steps_per_s"], True, 1e6, ["integrator", "physics", "batch"]),
-    ("3", "one H100: FindPath at 1,024 nodes for 64 seeds < 1 ms",
-     lambda rows: [r for r in rows if r["name"] == "find_path" and r.get("capacity") == 1024
-                   and r.get("seeds") == 64],
-     lambda r: r["run_ms"], False, 1.0, ["shortest_path", "sweeps_per_check", "dispatch"]),
-    ("3", "CPU: FindPath >= 10x networkx per query at 1,024 nodes",
-     lambda rows: [r for r in rows if r["name"] == "find_path_networkx"
-                   and r.get("capacity") == 1024],
-     lambda r: max(r.get("networkx_over_find_path") or 0,
-                   r.get("networkx_over_batched_per_query") or 0),
-     True, 10.0, ["shortest_path", "dispatch", "batched_seeds"]),
-    ("4", "one H100: >= 250 updates/s at 64 seeds x batch 1024",
-     lambda rows: [r for r in rows if r["name"] == "agent_update" and r["seeds"] == 64],
-     lambda r: r["updates_per_s"], True, 250.0, ["precision", "dtype", "schedule"]),
-    ("4", "one H100: >= 40% of the measured matmul rate, 64 seeds",
-     lambda rows: [r for r in rows if r["name"] == "agent_update" and r["seeds"] == 64],
-     lambda r: r["fraction_of_matmul"], True, 0.4, ["precision", "dtype", "schedule"]),
-    ("5", "one H100: end to end >= 20K env steps/s summed over 8+ seeds",
-     lambda rows: [r for r in rows if r["name"] == "train_epoch" and r["seeds"] >= 8
-                   and r["env"].startswith("antmaze")],
-     lambda r: r["env_steps_per_s"], True, 20000.0,
-     ["env", "seeds", "num_envs", "updates_per_env_step", "physics"]),
+    Target("2", "walls cost <= 1.3x the same ant without walls, batch >= 64 (CPU and GPU)",
+           "any", lambda rows: [p for p in walls_cost_pairs(rows) if p[0]["batch"] >= 64],
+           lambda p: _ratio(p, inverse=True), False, 1.3,
+           ["env", "integrator", "physics", "batch"]),
+    Target("2", "CPU: AntMaze-U >= 1x C MuJoCo's `mujoco.rollout` on one core, same model",
+           "cpu",
+           lambda rows: [p for p in c_rollout_pairs(rows) if p[0]["env"] == "antmaze-u"],
+           _ratio, True, 1.0, ["physics", "batch"]),
+    Target("2", "one H100: AntMaze-U >= 1M env steps/s at 4096-16384 envs", "H100",
+           lambda rows: [r for r in rows if r["name"] == "env_step" and r["env"] == "antmaze-u"
+                         and 4096 <= r["batch"] <= 16384],
+           lambda r: r["steps_per_s"], True, 1e6, ["integrator", "physics", "batch"]),
+    Target("3", "one H100: FindPath at 1,024 nodes for 64 seeds < 1 ms", "H100",
+           lambda rows: [r for r in rows if r["name"] == "find_path" and r.get("capacity") == 1024
+                         and r.get("seeds") == 64],
+           lambda r: r["run_ms"], False, 1.0, ["shortest_path", "sweeps_per_check", "dispatch"]),
+    Target("3", "CPU: FindPath >= 10x networkx per query at 1,024 nodes", "cpu",
+           lambda rows: [r for r in rows if r["name"] == "find_path_networkx"
+                         and r.get("capacity") == 1024],
+           lambda r: max(r.get("networkx_over_find_path") or 0,
+                         r.get("networkx_over_batched_per_query") or 0),
+           True, 10.0, ["shortest_path", "dispatch", "batched_seeds"]),
+    Target("4", "one H100: >= 250 updates/s at 64 seeds x batch 1024", "H100",
+           lambda rows: [r for r in rows if r["name"] == "agent_update" and r["seeds"] == 64],
+           lambda r: r["updates_per_s"], True, 250.0, ["precision", "dtype", "schedule"]),
+    Target("4", "one H100: >= 40% of the measured matmul rate, 64 seeds", "H100",
+           lambda rows: [r for r in rows if r["name"] == "agent_update" and r["seeds"] == 64],
+           lambda r: r["fraction_of_matmul"], True, 0.4, ["precision", "dtype", "schedule"]),
+    Target("5", "one H100: end to end >= 20K env steps/s summed over 8+ seeds", "H100",
+           lambda rows: [r for r in rows if r["name"] == "train_epoch" and r["seeds"] >= 8
+                         and r["env"].startswith("antmaze")],
+           lambda r: r["env_steps_per_s"], True, 20000.0,
+           ["env", "seeds", "num_envs", "updates_per_env_step", "physics"]),
 ]
 
 
@@ -425,22 +440,21 @@ def targets_table(rows: list[dict], defaults: dict) -> list[str]:
     def fmt(v):
         return f"{v:,.0f}" if abs(v) >= 100 else f"{v:.3g}"
 
-    for issue, what, select, value, higher, thr, cols in TARGETS:
+    for t in TARGETS:
         by_card: dict[str, list] = {}
-        for item in select(rows):
+        for item in t.select(rows):
             r = item[0] if isinstance(item, tuple) else item
             on_cpu = r["device_kind"].startswith("cpu")
-            if (what.startswith("one H100") and on_cpu) or (what.startswith("CPU") and not on_cpu):
+            if (t.card == "H100" and on_cpu) or (t.card == "cpu" and not on_cpu):
                 continue
-            by_card.setdefault(r["device_kind"], []).append((value(item), r))
+            by_card.setdefault(r["device_kind"], []).append((t.value(item), r))
         for card, vals in by_card.items():
-            vals.sort(key=lambda vr: vr[0], reverse=higher)
+            vals.sort(key=lambda vr: vr[0], reverse=t.higher)
             (best, r), (worst, _) = vals[0], vals[-1]
-            met = best >= thr if higher else best <= thr
-            if "H100" in what and "H100" not in card:
-                met = False
-            conf = ", ".join(f"{c} {r.get(c, defaults.get(c, '-'))}" for c in cols)
-            out.append(f"| {issue} | {what} | {card} | {len(vals)} | {fmt(best)} | {conf}, "
+            met = best >= t.threshold if t.higher else best <= t.threshold
+            met = met and (t.card != "H100" or "H100" in card)
+            conf = ", ".join(f"{c} {r.get(c, defaults.get(c, '-'))}" for c in t.cols)
+            out.append(f"| {t.issue} | {t.what} | {card} | {len(vals)} | {fmt(best)} | {conf}, "
                        f"{r.get('git_sha', '')} | {fmt(worst)} | {'yes' if met else 'no'} |")
     return out + [""]
 
