@@ -156,8 +156,9 @@ def skip_unless(pred, fn, operand):
 def replan_where_needed(find_path, graph, tracker: Tracker, env_state, cap: int | None = None):
     """New FindPath (Algorithm 5) for the flagged envs, highest priority first, at most
     `cap` of them (None = all envs); the others keep their paths and flags. Returns the
-    tracker and whether any new path needs a cut node. Steps where no env is flagged (most of
-    them: envs replan after a timeout or at g) skip the search (`skip_unless`)."""
+    tracker and how many of the new paths need a cut node (each a refinement request). Steps
+    where no env is flagged (most of them: envs replan after a timeout or at g) skip the search
+    (`skip_unless`)."""
     num = tracker.replan.shape[0]
     cap = num if cap is None else min(cap, num)
     score = tracker.replan
@@ -179,9 +180,9 @@ def replan_where_needed(find_path, graph, tracker: Tracker, env_state, cap: int 
             timer=tracker.timer.at[rows].set(jnp.where(take, 0, tracker.timer[rows])),
             replan=tracker.replan.at[rows].set(jnp.where(take, 0, score[rows])),
         )
-        return tracker, jnp.any(take & (new.status == P.STATUS_NEEDS_CUT))
+        return tracker, jnp.sum(take & (new.status == P.STATUS_NEEDS_CUT), dtype=jnp.int32)
 
-    return skip_unless(jnp.any(take), serve, (tracker, jnp.zeros((), bool)))
+    return skip_unless(jnp.any(take), serve, (tracker, jnp.zeros((), jnp.int32)))
 
 
 def run_updates(agent, agent_state: AgentState, sample: Callable, key: jax.Array,
@@ -307,6 +308,12 @@ def make_train(cfg: TrainConfig, env, make_distance_fn: MakeDistanceFn | None = 
         dist_fn = distance_fn_for(ts.agent, ts.graph, ts.node_obs)
         return ts.replace(graph=G.update_weights(ts.graph, dist_fn))
 
+    def request_refinement(ts: TrainState, requests) -> TrainState:
+        """Paths that need a cut node ask for a refinement (Algorithm 5); the requests of a
+        chunk are served together by one Algorithm 6 at its end (`apply_refinements`)."""
+        graph = ts.graph.replace(refine_requests=ts.graph.refine_requests + requests)
+        return ts.replace(graph=graph, refine_pending=ts.refine_pending | (requests > 0))
+
     def apply_refinements(ts: TrainState) -> TrainState:
         key, key_r = jax.random.split(ts.key)
         graph = ts.graph
@@ -392,8 +399,9 @@ def make_train(cfg: TrainConfig, env, make_distance_fn: MakeDistanceFn | None = 
         ts, env_state, tracker = carry
         key, key_act, key_learn = jax.random.split(ts.key, 3)
         ts = ts.replace(key=key)
-        tracker, needs_cut = replan_where_needed(make_find_path(ts), ts.graph, tracker,
-                                                 env_state, replan_cap)
+        tracker, requests = replan_where_needed(make_find_path(ts), ts.graph, tracker,
+                                                env_state, replan_cap)
+        ts = request_refinement(ts, requests)
         target, node, on_node = current_target(tracker)
         action = agent.act(ts.agent.actor, env_state.obs, target, key_act, True)
         next_state = jax.vmap(env.step)(env_state, action)
@@ -415,7 +423,7 @@ def make_train(cfg: TrainConfig, env, make_distance_fn: MakeDistanceFn | None = 
         visits = ts.visits.at[jnp.where(attempted & on_node, node, n)].add(1, mode="drop")
         ts = ts.replace(
             buffer=buf, graph=graph, node_obs=node_obs, visits=visits,
-            env_steps=ts.env_steps + e, refine_pending=ts.refine_pending | needs_cut,
+            env_steps=ts.env_steps + e,
         )
         ts, metrics = learn(ts, key_learn)
         dist = jnp.linalg.norm(achieved - next_state.info["goal"], axis=-1)
@@ -440,9 +448,9 @@ def make_train(cfg: TrainConfig, env, make_distance_fn: MakeDistanceFn | None = 
         key, key_reset = jax.random.split(ts.key)
         env_state = reset_envs(key_reset, e, goal_setting_random)
         buf = B.add_first(ts.buffer, env_state.obs, env_state.info["achieved_goal"])
-        tracker, needs_cut = replan_where_needed(make_find_path(ts), ts.graph, fresh_tracker(e),
-                                                 env_state)
-        ts = ts.replace(key=key, buffer=buf, refine_pending=ts.refine_pending | needs_cut)
+        tracker, requests = replan_where_needed(make_find_path(ts), ts.graph, fresh_tracker(e),
+                                                env_state)
+        ts = request_refinement(ts.replace(key=key, buffer=buf), requests)
 
         def run_chunk(carry, c):
             ts, env_state, tracker = carry

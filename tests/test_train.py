@@ -448,13 +448,14 @@ def test_bounded_replanning_serves_highest_priority_first():
         info = {"achieved_goal": jnp.stack([jnp.arange(e, dtype=jnp.float32)] * k, 1),
                 "goal": jnp.zeros((e, k))}
 
-    out, needs_cut = replan_where_needed(find_path, None, tracker, S, cap=3)
+    out, requests = replan_where_needed(find_path, None, tracker, S, cap=3)
     np.testing.assert_array_equal(out.replan, [0, 0, 0, 1, 0])  # env 3 (at g) waits
     np.testing.assert_array_equal(out.path.nodes[:, 0], [0, 7, 2, 7, 4])
     np.testing.assert_array_equal(out.timer, [0, 9, 0, 9, 0])
     np.testing.assert_array_equal(out.index, [0, 1, 0, 1, 0])
-    assert bool(needs_cut)
-    full, _ = replan_where_needed(find_path, None, tracker, S)
+    assert int(requests) == 1  # env 4's path needs a cut node
+    full, requests = replan_where_needed(find_path, None, tracker, S)
+    assert int(requests) == 1
     np.testing.assert_array_equal(full.replan, 0)
     np.testing.assert_array_equal(full.path.nodes[:, 0], [0, 7, 2, 3, 4])
 
@@ -556,8 +557,8 @@ def test_replanning_skips_the_search_when_no_env_is_flagged():
         info = {"achieved_goal": jnp.zeros((e, k)), "goal": jnp.zeros((e, k))}
 
     run = jax.jit(lambda t: replan_where_needed(find_path, None, t, S, cap=2))
-    out, needs_cut = run(tracker)
-    assert not calls and not bool(needs_cut)
+    out, requests = run(tracker)
+    assert not calls and int(requests) == 0
     jax.tree.map(np.testing.assert_array_equal, out, tracker)
     out, _ = run(tracker.replace(replan=jnp.array([0, 2, 0], jnp.int32)))
     assert calls
@@ -592,6 +593,26 @@ def _tracker_for_counting(e, n):
     return Tracker(path=path, index=jnp.zeros(e, jnp.int32), timer=jnp.zeros(e, jnp.int32),
                    removed=jnp.zeros((e, n), bool), replan=jnp.zeros(e, jnp.int32),
                    fails=jnp.zeros((e, n), jnp.int32), round_fails=jnp.zeros(n, jnp.int32))
+
+
+def test_the_trainer_counts_the_refinements_its_paths_request():
+    """Every refinement in training answers a path that needed a cut node (Algorithm 5), and
+    `graph/refine_requests` counts those paths. With tau_t = 3 and tau_n = 0 a fresh policy
+    cuts nodes at once, so paths need them within the first epoch."""
+    cfg = tiny(tau_t=3, tau_n=0)
+    tr = make_train(cfg, _env(cfg))
+    init, epoch = jax.jit(jax.vmap(tr.init)), jax.jit(jax.vmap(tr.epoch))
+    state = init(seed_keys(0, [0, 1]))
+    before = np.zeros(2)
+    for _ in range(2):
+        state, m = epoch(state)
+        requests, refinements = (np.asarray(m[f"graph/{k}"]) for k in ("refine_requests",
+                                                                        "refinements"))
+        assert np.all(requests >= before)
+        assert np.all(refinements <= requests)
+        before = requests
+    assert np.all(requests > 0) and np.any(refinements > 0)
+    assert np.all(np.asarray(m["graph/nodes"])[refinements > 0] > 36)
 
 
 def test_round_failures_count_the_most_failing_env_per_node():
