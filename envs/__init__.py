@@ -21,13 +21,32 @@ goal with the longest route from the start among the released four.
 
 from __future__ import annotations
 
+import contextlib
 import functools
+import io
 from collections.abc import Callable
 
 from envs import xla_cpu
-from envs.base import GOAL_SETTINGS, GoalEnv
+
+_WARP_NOTICES = ("Failed to import warp:", "Failed to import mujoco_warp:")
+
+
+def _import_mjx_quietly() -> None:
+    """Import `mujoco.mjx` without the two lines MJX 3.17 prints on stdout when its optional
+    Warp backend is not installed (`Failed to import warp: ...`): every `beag` command and
+    every test worker printed them, and nothing here uses Warp. Anything else printed during
+    the import still shows."""
+    with contextlib.redirect_stdout(io.StringIO()) as out:
+        import mujoco.mjx  # noqa: F401
+    for line in out.getvalue().splitlines():
+        if not line.startswith(_WARP_NOTICES):
+            print(line)
+
 
 xla_cpu.configure()  # before any backend exists: see envs/xla_cpu.py
+_import_mjx_quietly()  # before brax (envs.base) imports it
+
+from envs.base import GOAL_SETTINGS, GoalEnv  # noqa: E402
 
 _REGISTRY: dict[str, Callable[..., GoalEnv]] = {}
 

@@ -1,5 +1,6 @@
 """Environment contracts, layouts as data, the point maze, and MJX fidelity (ant, reacher)."""
 
+import importlib.util
 import os
 import subprocess
 import sys
@@ -379,7 +380,7 @@ def _python(code: str, xla_flags: str | None, **extra_env) -> subprocess.Complet
 def test_importing_envs_sets_the_xla_cpu_flags_unless_told_otherwise():
     show = "import os, {mod}; print('XLA_FLAGS=' + os.environ.get('XLA_FLAGS', ''))"
 
-    def flags(mod, xla_flags=None, **env):  # mujoco prints its own lines on stdout first
+    def flags(mod, xla_flags=None, **env):
         out = _python(show.format(mod=mod), xla_flags, **env).stdout
         return out.split("XLA_FLAGS=")[-1].split()
 
@@ -392,6 +393,16 @@ def test_importing_envs_sets_the_xla_cpu_flags_unless_told_otherwise():
     assert flags("envs", **{xla_cpu.KEEP_DEFAULTS: "1"}) == []
     late = _python("import jax; jax.numpy.zeros(1).block_until_ready(); import envs", None)
     assert " ".join(ours) + " could not be set" in late.stderr
+
+
+def test_importing_envs_prints_nothing_about_the_warp_backend():
+    """MJX prints `Failed to import warp: ...` on stdout when Warp is absent (as here and in
+    CI); `envs` swallows exactly those lines, so the CLI's output starts with its own."""
+    show = "import {mod}; print('ready')"
+    for mod in ("envs", "beag_jax"):
+        assert _python(show.format(mod=mod), None).stdout == "ready\n", mod
+    if importlib.util.find_spec("warp") is None:  # the notice itself, straight from MJX
+        assert "Failed to import warp" in _python(show.format(mod="brax.envs.base"), None).stdout
 
 
 # Every joint type on one chain that falls onto a floor (contacts, a joint limit, a motor).
