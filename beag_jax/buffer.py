@@ -4,7 +4,9 @@ All `num_envs` environments of a seed run synchronous T-step episodes. Each owns
 slot while its episode is being written; a step writes one row per env (`add_step`, donated by
 the jitted caller, so no full-buffer copy). When the episodes end, `end_episodes` moves the ring
 pointer on: the buffer is FIFO over whole episodes once full (the released code overwrote random
-episodes; FIFO keeps the newest data and is deterministic). Only finished episodes are sampled.
+episodes; FIFO keeps the newest data and is deterministic). As released, only finished
+episodes are sampled; `sample_running` adds the steps written so far of the episodes being
+written (see `BufferConfig.sample_running`).
 """
 
 from __future__ import annotations
@@ -26,6 +28,12 @@ class BufferConfig:
     """Probability of relabelling the goal with a future achieved goal."""
     her_max_offset: int = 150
     """h_max: the relabelled goal lies 1 .. min(T - t, h_max) steps ahead."""
+    sample_running: bool = False
+    """Also sample the episodes being written: their steps so far, with HER's future goals
+    capped at the latest step written. The released code stores an episode when it ends, so
+    with one env a batch misses at most the current episode; with E envs per seed it misses
+    the E episodes of the current round, i.e. every update of a round learns only from earlier
+    rounds. False = released (finished episodes only)."""
 
     def validate(self, num_envs: int) -> None:
         if self.capacity_episodes < 2 * num_envs:
@@ -94,20 +102,42 @@ def end_episodes(buf: BufferState) -> BufferState:
 
 
 def sample(cfg: BufferConfig, buf: BufferState, key: jax.Array, batch_size: int,
-           reward_threshold: float) -> Transition:
-    """Algorithm 2: episode and t uniform; with prob. her_future_p the goal becomes
-    phi(s_{t+1+k}), k ~ floor(U * min(T - t, h_max)); reward -1[||phi(s_{t+1}) - g|| > delta_r].
-    Call only when `num_finished > 0`."""
+           reward_threshold: float, written: jax.Array | int = 0) -> Transition:
+    """Algorithm 2: a stored transition (episode, t) uniformly; with prob. her_future_p the goal
+    becomes phi(s_{t+1+k}), k ~ floor(U * min(L - t, h_max)) for an episode of L steps; reward
+    -1[||phi(s_{t+1}) - g|| > delta_r]. Finished episodes have L = T. Under
+    `cfg.sample_running`, the episodes being written join them with L = `written` (the steps
+    they hold so far, the same for every env). Call only when some transition is stored."""
     c, t_len = buf.goal.shape[:2]
     key_e, key_t, key_h, key_k = jax.random.split(key, 4)
-    back = jax.random.randint(key_e, (batch_size,), 0, jnp.maximum(buf.num_finished, 1))
-    ep = (buf.ptr - 1 - back) % c  # newest finished episodes sit just before ptr
-    t = jax.random.randint(key_t, (batch_size,), 0, t_len)
-    horizon = jnp.minimum(t_len - t, cfg.her_max_offset)
+    if cfg.sample_running:
+        ep, t, length = _draw_with_running(buf, key_e, batch_size, written)
+    else:  # finished episodes only, each of T steps: episode, then t, uniform
+        back = jax.random.randint(key_e, (batch_size,), 0, jnp.maximum(buf.num_finished, 1))
+        ep = (buf.ptr - 1 - back) % c  # newest finished episodes sit just before ptr
+        t = jax.random.randint(key_t, (batch_size,), 0, t_len)
+        length = t_len
+    horizon = jnp.minimum(length - t, cfg.her_max_offset)
     k = jnp.floor(jax.random.uniform(key_k, (batch_size,)) * horizon).astype(jnp.int32)
-    future = jnp.minimum(t + 1 + k, t_len)
+    future = jnp.minimum(t + 1 + k, length)
     relabel = jax.random.uniform(key_h, (batch_size,)) < cfg.her_future_p
     goal = jnp.where(relabel[:, None], buf.achieved[ep, future], buf.goal[ep, t])
     next_ach = buf.achieved[ep, t + 1]
     reward = -(jnp.linalg.norm(next_ach - goal, axis=-1) > reward_threshold).astype(jnp.float32)
     return Transition(buf.obs[ep, t], buf.action[ep, t], buf.obs[ep, t + 1], goal, reward)
+
+
+def _draw_with_running(buf: BufferState, key: jax.Array, batch_size: int, written):
+    """(episode slot, t, episode length) of `batch_size` transitions drawn uniformly from the
+    finished episodes (T steps each) and the running ones (`written` steps each)."""
+    c, t_len = buf.goal.shape[:2]
+    e = buf.slots.shape[0]
+    written = jnp.asarray(written, jnp.int32)
+    finished = buf.num_finished * t_len
+    idx = jax.random.randint(key, (batch_size,), 0, jnp.maximum(finished + e * written, 1))
+    in_finished = idx < finished
+    running = jnp.maximum(idx - finished, 0)
+    per_env = jnp.maximum(written, 1)
+    ep = jnp.where(in_finished, (buf.ptr - 1 - idx // t_len) % c, buf.slots[running // per_env])
+    t = jnp.where(in_finished, idx % t_len, running % per_env)
+    return ep, t, jnp.where(in_finished, t_len, written)

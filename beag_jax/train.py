@@ -387,9 +387,10 @@ def make_train(cfg: TrainConfig, env, make_distance_fn: MakeDistanceFn | None = 
         )
         return tracker, reached, timeout
 
-    def learn(ts: TrainState, key):
+    def learn(ts: TrainState, key, written):
         def sample(key_s):
-            return B.sample(cfg.buffer, ts.buffer, key_s, cfg.batch_size, env.reward_threshold)
+            return B.sample(cfg.buffer, ts.buffer, key_s, cfg.batch_size, env.reward_threshold,
+                            written)
 
         agent_state, metrics = run_updates(agent, ts.agent, sample, key, n_updates, every,
                                            target_every)
@@ -425,7 +426,7 @@ def make_train(cfg: TrainConfig, env, make_distance_fn: MakeDistanceFn | None = 
             buffer=buf, graph=graph, node_obs=node_obs, visits=visits,
             env_steps=ts.env_steps + e,
         )
-        ts, metrics = learn(ts, key_learn)
+        ts, metrics = learn(ts, key_learn, t + 1)  # steps 0..t of this episode are stored
         dist = jnp.linalg.norm(achieved - next_state.info["goal"], axis=-1)
         step_metrics = {"train/final_dist": dist, "train/reached": reached.sum(),
                         "train/timeouts": timeout.sum()}

@@ -147,6 +147,40 @@ def test_her_offsets_stay_in_episode_and_follow_spec(key):
     np.testing.assert_array_equal(np.asarray(batch.reward) == 0.0, hit)
 
 
+def test_running_episodes_are_sampled_up_to_their_last_written_step(key):
+    """`sample_running`: the round being written joins the finished episodes, transition by
+    transition uniformly, and its HER goals never look past the last step written."""
+    t_len, h, written, e = 20, 5, 7, 2
+    buf = _filled_buffer(key, episodes=4, t_len=t_len, num_envs=e, capacity=8)
+    ids = jnp.array([4.0, 5.0])  # the running round, steps 0 .. written - 1 stored
+    buf = B.add_first(buf, jnp.stack([ids, 0 * ids, 0 * ids], -1), jnp.stack([ids, 0 * ids], -1))
+    for t in range(written):
+        tt = jnp.full(e, t + 1.0)
+        buf = B.add_step(buf, t, jnp.full((e, 1), float(t)), jnp.stack([ids, -jnp.ones(e)], -1),
+                         jnp.stack([ids, tt, 0 * tt], -1), jnp.stack([ids, tt], -1))
+    cfg = B.BufferConfig(her_future_p=0.8, her_max_offset=h, sample_running=True)
+    batch = B.sample(cfg, buf, key, 40000, 0.5, written=written)
+    ep, t, g = (np.asarray(batch.obs[:, 0]), np.asarray(batch.obs[:, 1]),
+                np.asarray(batch.goal))
+    running = ep >= 4
+    assert set(ep[~running].tolist()) == {0.0, 1.0, 2.0, 3.0}
+    # Uniform over the 4 x 20 finished and 2 x 7 running transitions.
+    assert abs(running.mean() - e * written / (4 * t_len + e * written)) < 0.01
+    assert set(t[running].tolist()) == set(range(written))
+    np.testing.assert_array_equal(batch.next_obs[:, 1], batch.obs[:, 1] + 1)
+    np.testing.assert_array_equal(batch.next_obs[:, 0], batch.obs[:, 0])
+    relabelled = g[:, 1] >= 0
+    np.testing.assert_array_equal(g[relabelled, 0], ep[relabelled])
+    off = g[relabelled, 1] - t[relabelled]
+    length = np.where(running[relabelled], written, t_len)
+    assert off.min() >= 1 and np.all(off <= np.minimum(length - t[relabelled], h))
+    assert np.all(g[relabelled & running, 1] <= written)  # some do reach the last step written
+    assert np.any(g[relabelled & running, 1] == written)
+    # Off (the released rule) the running round is never drawn, whatever `written` says.
+    off_cfg = B.BufferConfig(her_future_p=0.8, her_max_offset=h)
+    assert np.all(np.asarray(B.sample(off_cfg, buf, key, 4000, 0.5, written).obs[:, 0]) < 4)
+
+
 def test_bad_buffer_config():
     with pytest.raises(ValueError, match="capacity_episodes"):
         B.init_buffer(B.BufferConfig(capacity_episodes=3), 2, 10, 3, 2, 1)
