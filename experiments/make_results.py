@@ -112,7 +112,10 @@ def summarize(run_dir: str) -> str:
         f"network compute dtype "
         f"{cfg['agent']['networks'].get('compute_dtype', 'float32')}, "
         + ("" if cfg["env"] == "point-maze-u" else f"physics {cfg.get('physics', 'mjx')}, ")
-        + f"replay capacity {cfg['buffer']['capacity_episodes']:,} episodes",
+        + f"replay capacity {cfg['buffer']['capacity_episodes']:,} episodes, "
+        # (runs from before sample_running existed sampled finished episodes only)
+        + ("finished and running episodes sampled" if cfg["buffer"].get("sample_running")
+           else "finished episodes sampled"),
         f"- final evaluation success (final distance <= env rule): {succ.mean():.2f} +- "
         f"{succ.std():.2f}; strict (within delta_r): {strict.mean():.2f}; best per seed: "
         + ", ".join(f"{best[s]:.1f}" for s in meta["seeds"]),
