@@ -35,11 +35,17 @@ class BufferConfig:
     the E episodes of the current round, i.e. every update of a round learns only from earlier
     rounds. False = released (finished episodes only)."""
 
-    def validate(self, num_envs: int) -> None:
+    def validate(self, num_envs: int, horizon: int | None = None) -> None:
         if self.capacity_episodes < 2 * num_envs:
             raise ValueError(
                 f"buffer.capacity_episodes={self.capacity_episodes}; must be >= 2 x num_envs "
                 f"= {2 * num_envs}"
+            )
+        # Transitions are counted in int32 (`_draw_with_running`).
+        if horizon is not None and self.capacity_episodes * (horizon + 1) >= 2**31:
+            raise ValueError(
+                f"buffer.capacity_episodes={self.capacity_episodes} episodes of T + 1 = "
+                f"{horizon + 1} steps: must stay below 2^31 stored steps"
             )
         if not 0.0 <= self.her_future_p <= 1.0:
             raise ValueError(f"buffer.her_future_p={self.her_future_p}; must be in [0, 1]")
@@ -60,7 +66,7 @@ class BufferState:
 
 def init_buffer(cfg: BufferConfig, num_envs: int, horizon: int, obs_size: int, goal_size: int,
                 action_size: int) -> BufferState:
-    cfg.validate(num_envs)
+    cfg.validate(num_envs, horizon)
     c, t = cfg.capacity_episodes, horizon
     return BufferState(
         obs=jnp.zeros((c, t + 1, obs_size), jnp.float32),

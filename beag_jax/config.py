@@ -198,7 +198,7 @@ class TrainConfig:
         self.graph.validate(np.asarray(env.goal_low, float), np.asarray(env.goal_high, float))
         self.planner.validate()
         self.agent.validate()
-        self.buffer.validate(self.num_envs)
+        self.buffer.validate(self.num_envs, self.horizon(env))
         if self.warmup_envs is not None and not (
                 1 <= self.warmup_envs <= self.buffer.capacity_episodes - self.num_envs):
             raise ValueError(f"warmup_envs={self.warmup_envs}; must be in [1, buffer."

@@ -184,6 +184,8 @@ def test_running_episodes_are_sampled_up_to_their_last_written_step(key):
 def test_bad_buffer_config():
     with pytest.raises(ValueError, match="capacity_episodes"):
         B.init_buffer(B.BufferConfig(capacity_episodes=3), 2, 10, 3, 2, 1)
+    with pytest.raises(ValueError, match="capacity_episodes=3000000 .* 2\\^31"):
+        B.BufferConfig(capacity_episodes=3_000_000).validate(8, horizon=1000)
 
 
 @pytest.fixture(scope="module")
