@@ -33,7 +33,8 @@ class BufferConfig:
     capped at the latest step written. The released code stores an episode when it ends, so
     with one env a batch misses at most the current episode; with E envs per seed it misses
     the E episodes of the current round, i.e. every update of a round learns only from earlier
-    rounds. False = released (finished episodes only)."""
+    rounds. False = released (finished episodes only). On the point maze it did not speed
+    learning at 16 or 64 envs (README, sweep `sample_running_point_maze_u`)."""
 
     def validate(self, num_envs: int, horizon: int | None = None) -> None:
         if self.capacity_episodes < 2 * num_envs:
