@@ -5,8 +5,7 @@
 # shares at 8 seeds x 128 envs (gpu_call14's first row without its 1-seed half). Timeouts sum
 # to 415 s; each row is written as measured.
 source benchmarks/gpu_setup.sh
-timeout 70 python3 benchmarks/bench_update.py --seeds 8 64 --inner 20 --schedule static --out $R 2>&1 \
-  | grep '^{' | cut -c 230-600
+learner_row 70 --seeds 8 64 --schedule static
 env_row 55 --envs antmaze-u --batches 4096 --plain
 env_row 60 --envs antmaze-u --batches 1 1024
 e2e 230 --seeds 8 --num-envs 128 --episodes 128

@@ -10,12 +10,10 @@ left() { echo $(( ${CALL_S:-390} - (SECONDS - start) )); }
 fits() { [ "$(left)" -ge "$1" ]; }
 source benchmarks/gpu_setup.sh
 cb=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN
-learner8() { timeout 35 python3 benchmarks/bench_update.py --seeds 8 --inner 20 --schedule static \
-  --out $R 2>&1 | grep '^{' | cut -c 230-600; }
-fits 70 && timeout 70 python3 benchmarks/bench_update.py --seeds 8 64 --inner 20 --schedule static \
-  --out $R 2>&1 | grep '^{' | cut -c 230-600
-fits 35 && XLA_FLAGS="--xla_gpu_enable_command_buffer=$cb,WHILE,CONDITIONAL" learner8
-fits 35 && XLA_FLAGS="--xla_gpu_enable_command_buffer=" learner8
+fits 70 && learner_row 70 --seeds 8 64 --schedule static
+fits 35 && XLA_FLAGS="--xla_gpu_enable_command_buffer=$cb,WHILE,CONDITIONAL" \
+  learner_row 35 --seeds 8 --schedule static
+fits 35 && XLA_FLAGS="--xla_gpu_enable_command_buffer=" learner_row 35 --seeds 8 --schedule static
 fits 55 && env_row 55 --envs antmaze-u --batches 4096 --plain
 fits 55 && env_row 55 --envs antmaze-u --batches 1 1024
 t=$(left); [ "$t" -gt 230 ] && t=230

@@ -14,12 +14,17 @@ env_row() {  # seconds, then bench_env_step arguments
   timeout "$t" python3 benchmarks/bench_env_step.py --steps 10 --out $R "$@" 2>&1 | grep '^{' | cut -c 230-420
 }
 
+learner_row() {  # seconds, then bench_update arguments (batch 1024, 20 updates per timed call)
+  local t=$1; shift
+  timeout "$t" python3 benchmarks/bench_update.py --inner 20 --out $R "$@" 2>&1 | grep '^{' | cut -c 230-600
+}
+
 # Planner rows at 1024 nodes (1 and 4 sweeps per convergence test) and learner rows as training
 # runs them (run_updates) and as plain traced steps: 115 s of timeouts.
 planner_and_learner_rows() {
   timeout 60 python3 benchmarks/bench_planner.py --caps 1024 --seeds 1 64 --sweeps 1 4 --wall-gap --out $R 2>&1 | grep '^{' | cut -c 1-300
-  timeout 40 python3 benchmarks/bench_update.py --seeds 8 64 --inner 20 --schedule static --out $R 2>&1 | grep '^{' | cut -c 230-600
-  timeout 30 python3 benchmarks/bench_update.py --seeds 64 --inner 20 --schedule traced --out $R 2>&1 | grep '^{' | cut -c 230-600
+  learner_row 40 --seeds 8 64 --schedule static
+  learner_row 30 --seeds 64 --schedule traced
 }
 
 # End-to-end AntMaze-U rows (bench_train.py) with 200-step episodes so that an epoch fits in a
