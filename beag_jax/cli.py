@@ -144,19 +144,19 @@ def _train(argv):
             raise SystemExit(f"--resume {resume!r}: no config.json there")
         meta = json.load(open(meta_path))
         cfg = config_from_dict(meta["config"])
-        _train_and_report(lambda: train_run(cfg, resume, meta["seeds"], meta["base_seed"],
-                                            resume=True, hparams=meta.get("hparams"),
-                                            **_resume_kw(argv)))
+        _train_and_report(lambda stop: train_run(cfg, resume, meta["seeds"], meta["base_seed"],
+                                                 resume=True, hparams=meta.get("hparams"),
+                                                 stop_requested=stop, **_resume_kw(argv)))
     else:
-        _train_and_report(lambda: train_run(args.config, args.out, args.seeds,
-                                            **_run_kw(args)))
+        _train_and_report(lambda stop: train_run(args.config, args.out, args.seeds,
+                                                 stop_requested=stop, **_run_kw(args)))
 
 
 def _train_and_report(run):
     """Train (a bad value: a one-line error), report, and exit 130 if it was interrupted."""
     try:
-        with _sigterm_as_interrupt():
-            res = run()
+        with _stop_on_sigterm() as stop_requested:
+            res = run(stop_requested)
     except ValueError as e:
         raise SystemExit(f"error: {e}") from None
     _report(res)
@@ -165,19 +165,27 @@ def _train_and_report(run):
 
 
 @contextlib.contextmanager
-def _sigterm_as_interrupt():
-    """SIGTERM (a scheduler's stop, `kill`) stops training as Ctrl-C does: after the rows
-    written so far, with run_info.json saying why (beag_jax.run.train_run)."""
-    def interrupt(signum, frame):
-        raise KeyboardInterrupt
+def _stop_on_sigterm():
+    """SIGTERM (a scheduler's stop, `kill`) ends training after the epoch in progress, which is
+    checkpointed (beag_jax.run.train_run's `stop_requested`); a second SIGTERM stops at once,
+    as Ctrl-C does, keeping the rows written so far."""
+    received = []
+
+    def on_sigterm(signum, frame):
+        if received:
+            raise KeyboardInterrupt
+        received.append("SIGTERM")  # no print here: tqdm may be mid-write on this thread
+
+    def stop_requested():
+        return received[0] if received else None
 
     try:
-        previous = signal.signal(signal.SIGTERM, interrupt)
+        previous = signal.signal(signal.SIGTERM, on_sigterm)
     except ValueError:  # not the main thread: leave signals alone
-        yield
+        yield None
         return
     try:
-        yield
+        yield stop_requested
     finally:
         signal.signal(signal.SIGTERM, previous)
 

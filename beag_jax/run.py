@@ -160,6 +160,7 @@ def train_run(
     save_checkpoints: bool = True,
     hparams: dict[str, list] | None = None,
     make_distance_fn=None,
+    stop_requested=None,
 ) -> RunResult:
     """Train `seeds` seeds of `cfg` into `run_dir` (created); `resume` continues from its last
     checkpoint. `max_epochs` stops early (the config's epoch count stays the target), and so
@@ -176,6 +177,12 @@ def train_run(
 
     `make_distance_fn` swaps Eq. 4's distance (see `make_train`). config.json records its
     name, not the function: pass the same one again to resume such a run.
+
+    `stop_requested`, a callable polled after each epoch, ends the run early when it returns a
+    reason (a string): that epoch is checkpointed, so `--resume` loses nothing. `beag train`
+    passes one that SIGTERM sets. Polling, rather than raising from the signal handler, is what
+    makes the stop certain: an exception raised at an arbitrary bytecode can be swallowed (a
+    finalizer, a library's callback) and the run then goes on to its end.
 
     Each metrics row also carries the host's clock, which is not a training metric (a resumed
     run matches an uninterrupted one in every other key): `time/process_s`, seconds since this
@@ -195,7 +202,7 @@ def train_run(
     kw = dict(base_seed=base_seed, resume=resume, max_epochs=max_epochs,
               checkpoint_every=checkpoint_every, graph_every=graph_every, progress=progress,
               on_epoch=on_epoch, time_budget_s=time_budget_s, save_checkpoints=save_checkpoints,
-              make_distance_fn=make_distance_fn)
+              make_distance_fn=make_distance_fn, stop_requested=stop_requested)
     nproc = jax.process_count()
     if nproc == 1:
         return _train_seeds(cfg, run_dir, seed_list, hparams, **kw)
@@ -238,6 +245,15 @@ def train_run(
             json.dump(info, f, indent=2)
     rows = read_rows(run_dir)
     return dataclasses.replace(local, run_dir=run_dir, rows=rows)
+
+
+def _interrupted(reason: str, epochs_done: int, last_checkpoint: int | None,
+                 run_dir: str) -> str:
+    """run_info's stopped_early_reason for a stop from outside; says where --resume starts."""
+    kept = "none" if last_checkpoint is None else f"epoch {last_checkpoint}"
+    early = f"interrupted ({reason}) after epoch {epochs_done}; checkpoint: {kept}"
+    print(f"stopping: {early}; data kept in {run_dir}")
+    return early
 
 
 def check_distance_fn(run_dir: str, make_distance_fn, what: str) -> None:
@@ -287,7 +303,8 @@ def _train_seeds(cfg: TrainConfig, run_dir: str, seed_list: list[int],
                  hparams: dict[str, list], base_seed: int,
                  resume: bool, max_epochs: int | None, checkpoint_every: int, graph_every: int,
                  progress: bool, on_epoch, time_budget_s: float | None,
-                 save_checkpoints: bool, make_distance_fn=None) -> RunResult:
+                 save_checkpoints: bool, make_distance_fn=None,
+                 stop_requested=None) -> RunResult:
     # The commit that runs is the one checked out now: a run can outlast several commits.
     sha = code_version()
     env = make_env(cfg)
@@ -359,8 +376,9 @@ def _train_seeds(cfg: TrainConfig, run_dir: str, seed_list: list[int],
             if graph_every and (epochs_done % graph_every == 0 or epochs_done == last):
                 save_graph_snapshot(run_dir, state, epochs_done)
             nonfinite = float(np.max(metrics.get("train/nonfinite", np.zeros(1)))) > 0
+            stop_reason = stop_requested() if stop_requested is not None else None
             if save_checkpoints and (epochs_done % checkpoint_every == 0 or epochs_done == last
-                                     or nonfinite or out_of_time):
+                                     or nonfinite or out_of_time or stop_reason):
                 checkpoint.save(mgr, epochs_done, state)
                 last_checkpoint = epochs_done
             if bar is not None:
@@ -381,10 +399,12 @@ def _train_seeds(cfg: TrainConfig, run_dir: str, seed_list: list[int],
                 print(f"stopping: time budget of {time_budget_s:.0f}s used after epoch "
                       f"{epochs_done}")
                 break
-    except KeyboardInterrupt:  # Ctrl-C, or SIGTERM under `beag train`: keep what is written
-        kept = "none" if last_checkpoint is None else f"epoch {last_checkpoint}"
-        early = f"interrupted (KeyboardInterrupt) after epoch {epochs_done}; checkpoint: {kept}"
-        print(f"stopping: {early}; data kept in {run_dir}")
+            if stop_reason:
+                early = _interrupted(stop_reason, epochs_done, last_checkpoint, run_dir)
+                interrupted = True
+                break
+    except KeyboardInterrupt:  # Ctrl-C (or a second SIGTERM): keep what is written
+        early = _interrupted("KeyboardInterrupt", epochs_done, last_checkpoint, run_dir)
         interrupted = True
     if bar is not None:
         bar.close()

@@ -357,9 +357,9 @@ def test_cli_train_writes_config_metrics_and_plots(tmp_path):
     assert res.returncode == 0, res.stderr[-2000:]
     epochs = [json.loads(line)["epoch"] for line in open(out / "metrics.jsonl")]
     assert epochs == [1, 2], epochs  # epoch 0 is the warm-up
-    # SIGTERM (a scheduler's stop) ends a run as Ctrl-C does: exit 130, the rows kept and
-    # run_info.json saying why, with every process of the run and a clock that went on.
-    # (no checkpoint is due, so the signal lands in an epoch, not in a checkpoint write)
+    # SIGTERM (a scheduler's stop) ends a run after the epoch in progress, checkpointed: exit
+    # 130, the rows kept and run_info.json saying why, with every process of the run and a
+    # clock that went on. (no checkpoint is due otherwise, so the stop's is the only one)
     proc = subprocess.Popen(resume + ["--checkpoint-every", "1000"], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)
     t0 = time.time()
@@ -370,7 +370,9 @@ def test_cli_train_writes_config_metrics_and_plots(tmp_path):
     _, err = proc.communicate(timeout=300)
     assert proc.returncode == 130, err[-2000:]
     info = json.load(open(out / "run_info.json"))
-    assert info["stopped_early_reason"].startswith("interrupted"), info
+    stopped_at = info["epochs_done"]
+    assert stopped_at >= 3 and info["stopped_early_reason"] == (
+        f"interrupted (SIGTERM) after epoch {stopped_at}; checkpoint: epoch {stopped_at}"), info
     assert [seg["epochs"][0] for seg in info["segments"]] == [0, 1, 2], info["segments"]
     rows = [json.loads(line) for line in open(out / "metrics.jsonl")]
     assert [r["epoch"] for r in rows[:3]] == [1, 2, 3]
@@ -389,8 +391,8 @@ def test_cli_train_writes_config_metrics_and_plots(tmp_path):
     assert res.returncode == 0, res.stderr[-2000:]
     cov = json.load(open(out / "coverage.json"))
     assert len(cov["tiles"]) == 7 and cov["tiles_skipped"] == 2 and cov["seeds"] == [0]
-    # (the last checkpoint: epoch 3 was interrupted before its checkpoint was due)
-    assert cov["epoch"] == 2 and (out / "coverage.png").exists()
+    # (the last checkpoint: the one the stop wrote)
+    assert cov["epoch"] == stopped_at and (out / "coverage.png").exists()
     assert all(0.0 <= t["success"][0] <= 1.0 for t in cov["tiles"])
     for args, says in ((["--tile", "8"], "go with --coverage"),
                        (["--coverage", "--goals-per-tile", "0"], "goals_per_tile=0")):
