@@ -199,10 +199,16 @@ def _sweep(argv):
     if resume:
         raise SystemExit("beag sweep: resume each run with `beag train --resume OUT/NAME`")
     try:
-        path = run_sweep(args.config, args.out, parse_grid(list(args.grid)),
-                         list(range(args.seeds)), progress=True, **_run_kw(args))
+        with _stop_on_sigterm() as stop_requested:
+            path = run_sweep(args.config, args.out, parse_grid(list(args.grid)),
+                             list(range(args.seeds)), progress=True,
+                             stop_requested=stop_requested, **_run_kw(args))
     except ValueError as e:
         raise SystemExit(f"error: {e}") from None
+    if path is None:
+        print(f"sweep stopped before its end; resume the stopped run with `beag train --resume "
+              f"{args.out}/NAME` (the runs not started have no directory)")
+        raise SystemExit(130)
     if jax.process_index() == 0:
         print(open(path).read())
         print("summary:", path)

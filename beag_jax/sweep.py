@@ -107,7 +107,9 @@ def plan(cfg: TrainConfig, grid: dict[str, list[str]], seeds: list[int]):
 
 def run_sweep(cfg: TrainConfig, out: str, grid: dict[str, list[str]], seeds: list[int],
               **train_kw) -> str:
-    """Train every combination of `grid` x `seeds` under `out`; returns summary.csv's path."""
+    """Train every combination of `grid` x `seeds` under `out`; returns summary.csv's path, or
+    None when a stop from outside (`stop_requested`, see `train_run`) ended a run early: that
+    run is checkpointed and the runs after it are not started."""
     from beag_jax.run import train_run
 
     runs = plan(cfg, grid, seeds)
@@ -121,6 +123,8 @@ def run_sweep(cfg: TrainConfig, out: str, grid: dict[str, list[str]], seeds: lis
     for name, run_cfg, row_seeds, hparams, fixed in runs:
         res = train_run(run_cfg, os.path.join(out, name), row_seeds, hparams=hparams,
                         **train_kw)
+        if res.interrupted:
+            return None
         summary += summarise_run(res.run_dir, fixed, list(hparams))
     path = os.path.join(out, "summary.csv")
     with open(path, "w", newline="") as f:

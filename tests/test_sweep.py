@@ -96,6 +96,27 @@ def test_run_sweep_writes_one_run_per_static_value_and_a_summary(tmp_path):
         assert ("wall_s_to_threshold_median" in r) and ("env_steps_to_threshold_median" in r)
 
 
+def test_a_stop_request_checkpoints_the_running_run_and_starts_no_other(tmp_path):
+    """SIGTERM under `beag sweep` (train_run's `stop_requested`): the run in progress ends after
+    the epoch it is in, checkpointed for `--resume`; the sweep starts no further run."""
+    polls = []
+
+    def stop_requested():
+        polls.append(1)
+        return "test stop"
+
+    path = sweep.run_sweep(tiny(), str(tmp_path), parse_grid(["batch_size=16,32"]), [0],
+                           max_epochs=2, progress=False, stop_requested=stop_requested)
+    assert path is None and len(polls) == 1
+    assert sorted(p.name for p in tmp_path.iterdir() if p.is_dir()) == ["batch_size=16"]
+    info = json.load(open(tmp_path / "batch_size=16" / "run_info.json"))
+    assert info["epochs_done"] == 1
+    assert info["stopped_early_reason"] == "interrupted (test stop) after epoch 1; checkpoint: " \
+                                           "epoch 1"
+    assert (tmp_path / "batch_size=16" / "checkpoints" / "1").exists()
+    assert not (tmp_path / "summary.csv").exists()
+
+
 def test_the_epoch_clock_comes_from_the_rows_and_survives_a_resume(tmp_path):
     """Time to threshold of a resumed run: from the rows' time/wall_s (the slowest process of
     an epoch counts), not from run_info, whose clock restarted with the last process."""
