@@ -247,6 +247,28 @@ def train_run(
     return dataclasses.replace(local, run_dir=run_dir, rows=rows)
 
 
+_CACHE_EVENTS = {"/jax/compilation_cache/cache_hits": "hits",
+                 "/jax/compilation_cache/cache_misses": "misses"}
+_cache_events = {"hits": 0, "misses": 0, "listening": False}
+
+
+def _count_cache_event(event: str, *args, **kwargs) -> None:
+    if event in _CACHE_EVENTS:
+        _cache_events[_CACHE_EVENTS[event]] += 1
+
+
+def _compilation_cache_counter():
+    """() -> {'dir', 'hits', 'misses'} of JAX's persistent compilation cache since this call:
+    run_info records it, since a program loaded from the cache makes the first epoch's
+    "incl. compile" time mostly tracing (beag_jax.cli.use_compilation_cache)."""
+    if not _cache_events["listening"]:
+        jax.monitoring.register_event_listener(_count_cache_event)
+        _cache_events["listening"] = True
+    start = {k: _cache_events[k] for k in _CACHE_EVENTS.values()}
+    return lambda: {"dir": jax.config.jax_compilation_cache_dir,
+                    **{k: _cache_events[k] - start[k] for k in start}}
+
+
 def _interrupted(reason: str, epochs_done: int, last_checkpoint: int | None,
                  run_dir: str) -> str:
     """run_info's stopped_early_reason for a stop from outside; says where --resume starts."""
@@ -318,8 +340,10 @@ def _train_seeds(cfg: TrainConfig, run_dir: str, seed_list: list[int],
                                                          for f, v in hparams.items()}))(
         jnp.arange(len(seed_list)))
     sharding = _seed_sharding(len(seed_list))
-    if sharding is not None:
-        keys, hp = jax.device_put((keys, hp), sharding)
+    # Committed to their device(s) as restored checkpoints are, so that a resumed run lowers the
+    # very programs a fresh one did and loads them from the compilation cache.
+    keys, hp = jax.device_put((keys, hp), jax.local_devices()[0] if sharding is None else sharding)
+    cache_use = _compilation_cache_counter()
     init_fn = jax.jit(jax.vmap(trainer.init))
     epoch_fn = jax.jit(jax.vmap(trainer.epoch), donate_argnums=0)
     t0 = time.time()
@@ -421,7 +445,8 @@ def _train_seeds(cfg: TrainConfig, run_dir: str, seed_list: list[int],
             "init_s_incl_compile_and_warmup": round(init_s, 1), "epoch_s": epoch_s,
             "steps_per_epoch_per_seed": trainer.steps_per_epoch,
             "epochs_done": epochs_done, "seeds": seed_list, "resumed": resume,
-            "stopped_on_nonfinite": stopped, "stopped_early_reason": early}
+            "stopped_on_nonfinite": stopped, "stopped_early_reason": early,
+            "compilation_cache": cache_use()}
     # Every process that trained this run directory, oldest first (a killed one is missing:
     # it wrote no run_info, but its checkpointed epochs' rows carry time/process_s).
     info["segments"] = segments + [{

@@ -2,6 +2,11 @@
 vmapped `init` (warm-up included) and `epoch`, for an env and preset, with the program's size.
 
     python benchmarks/bench_compile.py --env antmaze-u --seeds 1 --num-envs 40 --out rows.jsonl
+
+`--cache-dir D` turns on JAX's persistent compilation cache there (as `beag` does, see
+beag_jax.cli.use_compilation_cache): run it twice with the same D and the second row's
+`*_compile_s` is what loading the programs from the cache costs (`cache_hits` says how many
+came from it; tracing and lowering are paid either way).
 """
 
 from __future__ import annotations
@@ -28,8 +33,16 @@ def main():
     ap.add_argument("--seeds", type=int, default=1)
     ap.add_argument("--num-envs", type=int, default=40)
     ap.add_argument("--episodes-per-epoch", type=int, default=80)
+    ap.add_argument("--cache-dir", default=None)
     ap.add_argument("--out", default=None)
     a = ap.parse_args()
+    hits = []
+    if a.cache_dir:
+        jax.config.update("jax_compilation_cache_dir", a.cache_dir)
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+        jax.monitoring.register_event_listener(
+            lambda event, *_, **__: hits.append(1)
+            if event == "/jax/compilation_cache/cache_hits" else None)
     env = envs.make(a.env)
     cfg = dataclasses.replace(get_preset(a.preset, a.env, env), num_envs=a.num_envs,
                               episodes_per_epoch=a.episodes_per_epoch)
@@ -47,7 +60,8 @@ def main():
         fields.update({f"{name}_lower_s": round(t1 - t0, 2), f"{name}_compile_s": round(t2 - t1, 2),
                        f"{name}_stablehlo_mchars": round(len(lowered.as_text()) / 1e6, 2)})
     emit([row("train_compile", env=a.env, preset=a.preset, seeds=a.seeds, num_envs=a.num_envs,
-              integrator=cfg.integrator or "default", **fields)], a.out)
+              integrator=cfg.integrator or "default", cache_dir=a.cache_dir,
+              cache_hits=len(hits) if a.cache_dir else None, **fields)], a.out)
 
 
 if __name__ == "__main__":

@@ -334,6 +334,29 @@ def test_point_maze_goals_within_a_few_cells_are_learned(tmp_path):
     assert best >= 0.9
 
 
+def test_the_cli_compilation_cache_is_jaxs_then_beags_then_the_users_cache(monkeypatch):
+    from beag_jax import cli
+
+    before = (jax.config.jax_compilation_cache_dir, jax.config.jax_compilation_cache_max_size)
+    try:
+        monkeypatch.setenv("JAX_COMPILATION_CACHE_DIR", "/x/jax")
+        monkeypatch.setenv("BEAG_COMPILATION_CACHE", "/x/beag")
+        assert cli.use_compilation_cache() == "/x/jax"
+        assert jax.config.jax_compilation_cache_max_size == 4 << 30  # evicted past 4 GiB
+        monkeypatch.delenv("JAX_COMPILATION_CACHE_DIR")
+        assert cli.use_compilation_cache() == "/x/beag" == jax.config.jax_compilation_cache_dir
+        monkeypatch.delenv("BEAG_COMPILATION_CACHE")
+        monkeypatch.setenv("XDG_CACHE_HOME", "/x/xdg")
+        assert cli.use_compilation_cache() == "/x/xdg/beag_jax/xla"
+        monkeypatch.setenv("BEAG_COMPILATION_CACHE", "None")
+        jax.config.update("jax_compilation_cache_dir", before[0])
+        assert cli.use_compilation_cache() is None
+        assert jax.config.jax_compilation_cache_dir == before[0]  # left as it was
+    finally:
+        jax.config.update("jax_compilation_cache_dir", before[0])
+        jax.config.update("jax_compilation_cache_max_size", before[1])
+
+
 def test_cli_train_writes_config_metrics_and_plots(tmp_path):
     out = tmp_path / "cli"
     cmd = [sys.executable, "-m", "beag_jax.cli", "train", "--env", "point-maze-u",
@@ -357,6 +380,9 @@ def test_cli_train_writes_config_metrics_and_plots(tmp_path):
     assert res.returncode == 0, res.stderr[-2000:]
     epochs = [json.loads(line)["epoch"] for line in open(out / "metrics.jsonl")]
     assert epochs == [1, 2], epochs  # epoch 0 is the warm-up
+    # ... loading init and epoch from the compilation cache the first run wrote (conftest's)
+    cache = json.load(open(out / "run_info.json"))["compilation_cache"]
+    assert cache["dir"] == os.environ["JAX_COMPILATION_CACHE_DIR"] and cache["hits"] >= 2, cache
     # SIGTERM (a scheduler's stop) ends a run after the epoch in progress, checkpointed: exit
     # 130, the rows kept and run_info.json saying why, with every process of the run and a
     # clock that went on. (no checkpoint is due otherwise, so the stop's is the only one)
