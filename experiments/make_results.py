@@ -330,10 +330,13 @@ def benchmark_tables() -> list[str]:
           ["capacity", "nodes", "max_degree", "shortest_path", "dense_slots", "timing",
            "dispatch"],
           ["run_ms", "find_path_ms_same_window", "scipy_over_find_path"])
-    table("Trainer programs' trace / lower / compile seconds (`bench_compile.py`, nothing run):",
-          "train_compile", ["env", "seeds", "num_envs"],
+    table("Trainer programs' trace / lower / compile seconds (`bench_compile.py`, nothing run; "
+          "cache_hits: programs loaded from JAX's persistent compilation cache, 0 = a cold "
+          "cache, `-` = cache off):",
+          "train_compile", ["env", "seeds", "num_envs", "cache_hits"],
           ["trace_init_shapes_s", "init_lower_s", "init_compile_s", "epoch_lower_s",
-           "epoch_compile_s", "epoch_stablehlo_mchars"], per_commit=True)
+           "epoch_compile_s", "epoch_stablehlo_mchars"], per_commit=True,
+          missing={"cache_hits": "-"})
     table("Training epoch end to end (xla_flags: XLA_FLAGS as the row ran, `-` = not recorded; "
           "see envs/xla_cpu.py):", "train_epoch",
           ["env", "physics", "seeds", "num_envs", "updates_per_env_step", "batch", "xla_flags"],
