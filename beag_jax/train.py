@@ -43,6 +43,7 @@ from beag_jax import graph as G
 from beag_jax import planner as P
 from beag_jax.agent import AgentState, keep_if, make_agent
 from beag_jax.config import TrainConfig
+from envs.base import batched_like
 
 
 @struct.dataclass
@@ -149,7 +150,8 @@ def skip_unless(pred, fn, operand):
         _, x = carry
         return jnp.zeros((), bool), fn(x)
 
-    _, out = jax.lax.while_loop(lambda c: c[0], body, (jnp.asarray(pred, bool), operand))
+    pred = jnp.asarray(pred, bool)
+    _, out = jax.lax.while_loop(lambda c: c[0], body, (pred, batched_like(operand, pred)))
     return out
 
 
@@ -457,13 +459,12 @@ def make_train(cfg: TrainConfig, env, make_distance_fn: MakeDistanceFn | None = 
             ts, env_state, tracker = carry
             ts = refresh_weights(apply_refinements(ts))
             carry, (m, sm) = jax.lax.scan(
-                train_step, (ts, env_state, tracker), c * chunk + jnp.arange(chunk)
-            )
+                train_step, batched_like((ts, env_state, tracker), ts.key),
+                c * chunk + jnp.arange(chunk))
             return carry, (m, sm)
 
         (ts, env_state, tracker), (m, sm) = jax.lax.scan(
-            run_chunk, (ts, env_state, tracker), jnp.arange(n_chunks)
-        )
+            run_chunk, batched_like((ts, env_state, tracker), ts.key), jnp.arange(n_chunks))
         ts = ts.replace(buffer=B.end_episodes(ts.buffer))
         final = sm["train/final_dist"][-1, -1]
         metrics = jax.tree.map(jnp.mean, m)
@@ -499,7 +500,8 @@ def make_train(cfg: TrainConfig, env, make_distance_fn: MakeDistanceFn | None = 
                                             target, node, on_node, replan_on_goal=False)
             return (env_state, tracker), None
 
-        (env_state, _), _ = jax.lax.scan(step, (env_state, tracker), None, length=t_len)
+        (env_state, _), _ = jax.lax.scan(step, batched_like((env_state, tracker), ts.key),
+                                         None, length=t_len)
         achieved = env_state.info["achieved_goal"]
         dist = jnp.linalg.norm(achieved - env_state.info["goal"], axis=-1)
         return {"final_dist": dist, "success": dist <= eval_thr,
@@ -538,7 +540,8 @@ def make_train(cfg: TrainConfig, env, make_distance_fn: MakeDistanceFn | None = 
             return (env_state, buf), None
 
         (env_state, buf), _ = jax.lax.scan(
-            step, (env_state, buf), (jnp.arange(t_len), jax.random.split(key_steps, t_len)))
+            step, batched_like((env_state, buf), ts.key),
+            (jnp.arange(t_len), jax.random.split(key_steps, t_len)))
         return ts.replace(key=key, buffer=B.end_episodes(buf), env_steps=ts.env_steps + w * t_len
                           ), None
 
@@ -547,7 +550,7 @@ def make_train(cfg: TrainConfig, env, make_distance_fn: MakeDistanceFn | None = 
         round, then hands the next `e` slots to the training envs."""
         c = cfg.buffer.capacity_episodes
         buf = ts.buffer.replace(slots=jnp.arange(w, dtype=jnp.int32))
-        ts, _ = jax.lax.scan(warmup_episode, ts.replace(buffer=buf), None,
+        ts, _ = jax.lax.scan(warmup_episode, batched_like(ts.replace(buffer=buf), ts.key), None,
                              length=cfg.warmup_rounds)
         buf = ts.buffer
         return ts.replace(buffer=buf.replace(
@@ -573,7 +576,8 @@ def make_train(cfg: TrainConfig, env, make_distance_fn: MakeDistanceFn | None = 
         return warmup(ts)
 
     def epoch(ts: TrainState):
-        ts, m = jax.lax.scan(train_episode, ts, None, length=cfg.rounds_per_epoch)
+        ts, m = jax.lax.scan(train_episode, batched_like(ts, ts.key), None,
+                             length=cfg.rounds_per_epoch)
         metrics = jax.tree.map(jnp.mean, m)
         metrics.update(evaluate(ts))
         g = ts.graph
@@ -594,7 +598,8 @@ def make_train(cfg: TrainConfig, env, make_distance_fn: MakeDistanceFn | None = 
 
     def train(key, hparams: HParams | None = None):
         ts = init(key, hparams)
-        return jax.lax.scan(lambda s, _: epoch(s), ts, None, length=num_epochs)
+        return jax.lax.scan(lambda s, _: epoch(s), batched_like(ts, ts.key), None,
+                            length=num_epochs)
 
     return Trainer(init, epoch, train, evaluate, num_epochs, cfg.steps_per_epoch(env),
                    cfg.warmup_steps(env), evaluate_goals)

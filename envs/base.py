@@ -21,6 +21,24 @@ INTEGRATORS = ("RK4", "Euler", "implicitfast")
 """MuJoCo integrators the MJX models accept (RK4 is the released one)."""
 
 
+def batched_like(tree, like: jax.Array):
+    """`tree`, unchanged in value, made batched wherever `like` is (under `vmap`).
+
+    A loop's batching rule batches its body again each time a carry leaf that went in
+    unbatched (zeros, a constant) comes out batched, and loops inside the body repeat theirs on
+    every such pass, so carries that start partly unbatched multiply the tracing of a scan
+    over an MJX step several times. Entering the loop with every leaf batched makes it one
+    pass. (A select of a leaf with itself: XLA folds it away.)"""
+    if jnp.issubdtype(like.dtype, jax.dtypes.prng_key):
+        like = jax.random.key_data(like)
+    same = jnp.ravel(like)[0] == 0  # any predicate computed from `like`: batched as it is
+
+    def batch(x):
+        return jax.lax.select(jnp.broadcast_to(same, x.shape), x, x)
+
+    return jax.tree.map(batch, tree)
+
+
 class GoalEnv(Env, abc.ABC):
     """Fields every BEAG environment exposes. Subclasses set them in __init__."""
 

@@ -29,7 +29,7 @@ import mujoco
 import numpy as np
 from mujoco import mjx
 
-from envs.base import GoalEnv
+from envs.base import GoalEnv, batched_like
 
 # Butcher tableau of classic RK4. Stage i is evaluated at the start state advanced by
 # A[i] times stage i-1's slopes, at time t0 + C[i] dt; the step sums the slopes with weights B.
@@ -64,7 +64,7 @@ def make_physics_step(mj_model: mujoco.MjModel, mjx_model) -> Callable[[mjx.Data
             return (vel_sum, acc_sum, nxt), None
 
         zero = jnp.zeros_like(v0)
-        (vel_sum, acc_sum, d), _ = jax.lax.scan(stage, (zero, zero, d), tableau)
+        (vel_sum, acc_sum, d), _ = jax.lax.scan(stage, batched_like((zero, zero, d), v0), tableau)
         # `d` carries the last stage's forward quantities (qacc included): the warm start.
         return d.replace(qpos=integrate(q0, vel_sum, dt), qvel=v0 + acc_sum * dt,
                          time=t0 + dt, qacc_warmstart=d.qacc)
@@ -190,5 +190,5 @@ class MujocoGoalEnv(GoalEnv):
         if self._c_step is not None:
             qpos, qvel = self._c_step(data.qpos, data.qvel, ctrl)
             return data.replace(qpos=qpos, qvel=qvel, ctrl=ctrl)
-        data = data.replace(ctrl=ctrl)
+        data = batched_like(data.replace(ctrl=ctrl), ctrl)  # (a reset's zeros: batched)
         return jax.lax.fori_loop(0, self.frame_skip, lambda _, d: self.physics_step(d), data)
