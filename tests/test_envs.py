@@ -19,6 +19,29 @@ from envs.layouts import LAYOUTS
 ALL = envs.list_envs()
 
 
+def test_batched_like_batches_every_leaf_as_its_reference_without_changing_values():
+    """Loop carries enter batched (envs.base.batched_like): under vmap a zero or a constant
+    comes out batched (out_axes=None refuses it), with its value, keys and bools included;
+    outside vmap it is the tree as given."""
+    from envs.base import batched_like
+
+    tree = {"zeros": jnp.zeros((2, 3)), "flag": jnp.array(True), "key": jax.random.key(3),
+            "n": jnp.int32(7)}
+    xs = jnp.arange(4.0)
+    jax.vmap(lambda x: tree, out_axes=None)(xs)  # constants stay unbatched ...
+    with pytest.raises(ValueError):
+        jax.vmap(lambda x: batched_like(tree, x), out_axes=None)(xs)  # ... until batched
+    for like in (xs, xs > 1, jax.random.split(jax.random.key(0), 4)):
+        out = jax.vmap(lambda x: batched_like(tree, x))(like)
+        assert out["zeros"].shape == (4, 2, 3) and not out["zeros"].any()
+        assert out["flag"].all() and (out["n"] == 7).all()
+        assert (jax.random.key_data(out["key"]) == jax.random.key_data(tree["key"])).all()
+    same = batched_like(tree, jnp.float32(jnp.nan))  # any value of `like`, NaN included
+    assert jax.tree.all(jax.tree.map(lambda a, b: bool(jnp.all(
+        jax.random.key_data(a) == jax.random.key_data(b)) if jnp.issubdtype(
+            a.dtype, jax.dtypes.prng_key) else jnp.all(a == b)), same, tree))
+
+
 def test_registry_lists_every_env_and_rejects_unknown_names():
     for name in ("antmaze-u", "antmaze-u-easy", "antmaze-u-moderate", "antmaze-bottleneck",
                  "antmaze-s", "antmaze-pi", "antmaze-complex", "antmaze-complex-single",
