@@ -280,6 +280,10 @@ def make_train(cfg: TrainConfig, env, make_distance_fn: MakeDistanceFn | None = 
     goal_setting_random = cfg.goal_setting == "random"
     eval_thr = float(env.eval_success_threshold)
 
+    # One per-env step shared by warm-up, training and evaluation: jit traces it once per
+    # process, and each `vmap` of it batches that trace instead of tracing MJX again.
+    env_step = jax.jit(env.step)
+
     def reset_envs(key, num, random_goals):
         keys = jax.random.split(key, num)
         if random_goals:
@@ -407,7 +411,7 @@ def make_train(cfg: TrainConfig, env, make_distance_fn: MakeDistanceFn | None = 
         ts = request_refinement(ts, requests)
         target, node, on_node = current_target(tracker)
         action = agent.act(ts.agent.actor, env_state.obs, target, key_act, True)
-        next_state = jax.vmap(env.step)(env_state, action)
+        next_state = jax.vmap(env_step)(env_state, action)
         achieved = next_state.info["achieved_goal"]
         buf = B.add_step(ts.buffer, t, action, target, next_state.obs, achieved)
         attempted = tracker.timer == 0
@@ -494,7 +498,7 @@ def make_train(cfg: TrainConfig, env, make_distance_fn: MakeDistanceFn | None = 
             tracker, _ = replan_where_needed(find_path, graph, tracker, env_state, replan_cap)
             target, node, on_node = current_target(tracker)
             action = agent.act(ts.agent.actor, env_state.obs, target, None, False)
-            env_state = jax.vmap(env.step)(env_state, action)
+            env_state = jax.vmap(env_step)(env_state, action)
             # As released, evaluation keeps chasing g once there (no replan on reaching it).
             tracker, _, _ = advance_tracker(ts.hparams, tracker, env_state.info["achieved_goal"],
                                             target, node, on_node, replan_on_goal=False)
@@ -535,7 +539,7 @@ def make_train(cfg: TrainConfig, env, make_distance_fn: MakeDistanceFn | None = 
             env_state, buf = carry
             t, key_t = inp
             a = jax.random.uniform(key_t, (w, env.action_size), minval=-a_max, maxval=a_max)
-            env_state = jax.vmap(env.step)(env_state, a)
+            env_state = jax.vmap(env_step)(env_state, a)
             buf = B.add_step(buf, t, a, sub, env_state.obs, env_state.info["achieved_goal"])
             return (env_state, buf), None
 
