@@ -8,7 +8,9 @@ so its result does not depend on how many seeds or devices ran beside it.
 
 from __future__ import annotations
 
+import collections
 import dataclasses
+import functools
 import json
 import os
 import subprocess
@@ -249,7 +251,7 @@ def train_run(
 
 _CACHE_EVENTS = {"/jax/compilation_cache/cache_hits": "hits",
                  "/jax/compilation_cache/cache_misses": "misses"}
-_cache_events = {"hits": 0, "misses": 0, "listening": False}
+_cache_events = collections.Counter()
 
 
 def _count_cache_event(event: str, *args, **kwargs) -> None:
@@ -257,13 +259,16 @@ def _count_cache_event(event: str, *args, **kwargs) -> None:
         _cache_events[_CACHE_EVENTS[event]] += 1
 
 
-def _compilation_cache_counter():
+@functools.cache
+def _listen_to_cache_events() -> None:
+    jax.monitoring.register_event_listener(_count_cache_event)
+
+
+def compilation_cache_counter():
     """() -> {'dir', 'hits', 'misses'} of JAX's persistent compilation cache since this call:
     run_info records it, since a program loaded from the cache makes the first epoch's
     "incl. compile" time mostly tracing (beag_jax.cli.use_compilation_cache)."""
-    if not _cache_events["listening"]:
-        jax.monitoring.register_event_listener(_count_cache_event)
-        _cache_events["listening"] = True
+    _listen_to_cache_events()
     start = {k: _cache_events[k] for k in _CACHE_EVENTS.values()}
     return lambda: {"dir": jax.config.jax_compilation_cache_dir,
                     **{k: _cache_events[k] - start[k] for k in start}}
@@ -343,7 +348,7 @@ def _train_seeds(cfg: TrainConfig, run_dir: str, seed_list: list[int],
     # Committed to their device(s) as restored checkpoints are, so that a resumed run lowers the
     # very programs a fresh one did and loads them from the compilation cache.
     keys, hp = jax.device_put((keys, hp), jax.local_devices()[0] if sharding is None else sharding)
-    cache_use = _compilation_cache_counter()
+    cache_use = compilation_cache_counter()
     init_fn = jax.jit(jax.vmap(trainer.init))
     epoch_fn = jax.jit(jax.vmap(trainer.epoch), donate_argnums=0)
     t0 = time.time()

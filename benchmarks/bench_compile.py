@@ -22,6 +22,7 @@ import jax
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 import envs  # noqa: E402
 from beag_jax.config import get_preset  # noqa: E402
+from beag_jax.run import compilation_cache_counter  # noqa: E402
 from beag_jax.train import make_train  # noqa: E402
 from benchmarks.common import emit, row  # noqa: E402
 
@@ -36,13 +37,10 @@ def main():
     ap.add_argument("--cache-dir", default=None)
     ap.add_argument("--out", default=None)
     a = ap.parse_args()
-    hits = []
     if a.cache_dir:
         jax.config.update("jax_compilation_cache_dir", a.cache_dir)
         jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
-        jax.monitoring.register_event_listener(
-            lambda event, *_, **__: hits.append(1)
-            if event == "/jax/compilation_cache/cache_hits" else None)
+    cache_use = compilation_cache_counter()
     env = envs.make(a.env)
     cfg = dataclasses.replace(get_preset(a.preset, a.env, env), num_envs=a.num_envs,
                               episodes_per_epoch=a.episodes_per_epoch)
@@ -61,7 +59,7 @@ def main():
                        f"{name}_stablehlo_mchars": round(len(lowered.as_text()) / 1e6, 2)})
     emit([row("train_compile", env=a.env, preset=a.preset, seeds=a.seeds, num_envs=a.num_envs,
               integrator=cfg.integrator or "default", cache_dir=a.cache_dir,
-              cache_hits=len(hits) if a.cache_dir else None, **fields)], a.out)
+              cache_hits=cache_use()["hits"] if a.cache_dir else None, **fields)], a.out)
 
 
 if __name__ == "__main__":
