@@ -357,7 +357,7 @@ def test_the_cli_compilation_cache_is_jaxs_then_beags_then_the_users_cache(monke
         jax.config.update("jax_compilation_cache_max_size", before[1])
 
 
-def test_cli_train_writes_config_metrics_and_plots(tmp_path):
+def test_cli_train_writes_config_metrics_and_plots(tmp_path, capsys, monkeypatch):
     out = tmp_path / "cli"
     cmd = [sys.executable, "-m", "beag_jax.cli", "train", "--env", "point-maze-u",
            "--out", str(out), "--seeds", "1", "--max-epochs", "1",
@@ -404,12 +404,11 @@ def test_cli_train_writes_config_metrics_and_plots(tmp_path):
     assert [r["epoch"] for r in rows[:3]] == [1, 2, 3]
     wall = [r["time/wall_s"] for r in rows]
     assert wall == sorted(wall) and rows[2]["time/process_s"] < wall[2]
-    # ... and refuses what config.json fixes, naming what it allows.
+    # ... and refuses what config.json fixes, naming what it allows (a refusal exits the
+    # process: the first as a user meets it, the rest in this one, saving a Python start each).
     bad = subprocess.run(resume + ["--seeds", "4"], capture_output=True, text=True, timeout=120)
     assert bad.returncode != 0 and "--time-budget-s" in (bad.stderr + bad.stdout)
-    bad = subprocess.run([sys.executable, "-m", "beag_jax.cli", "train", "--env", "nope"],
-                         capture_output=True, text=True, timeout=120)
-    assert bad.returncode != 0 and "valid names" in (bad.stderr + bad.stdout)
+    _cli_refuses(["train", "--env", "nope"], "valid names", capsys, monkeypatch)
     # `beag eval --coverage` maps success per tile from the last checkpoint (Figure 6).
     ev = [sys.executable, "-m", "beag_jax.cli", "eval", str(out)]
     res = subprocess.run(ev + ["--coverage", "--tile", "8", "--goals-per-tile", "2"],
@@ -422,8 +421,19 @@ def test_cli_train_writes_config_metrics_and_plots(tmp_path):
     assert all(0.0 <= t["success"][0] <= 1.0 for t in cov["tiles"])
     for args, says in ((["--tile", "8"], "go with --coverage"),
                        (["--coverage", "--goals-per-tile", "0"], "goals_per_tile=0")):
-        bad = subprocess.run(ev + args, capture_output=True, text=True, timeout=300)
-        assert bad.returncode != 0 and says in bad.stderr + bad.stdout, bad.stderr[-1000:]
+        _cli_refuses(["eval", str(out), *args], says, capsys, monkeypatch)
+
+
+def _cli_refuses(argv, says, capsys, monkeypatch):
+    """`beag ARGV` exits non-zero, its message (SystemExit's or argparse's on stderr) saying
+    `says`; run in this process, its compilation-cache setup left out (the suite's is set)."""
+    from beag_jax import cli
+
+    monkeypatch.setattr(cli, "use_compilation_cache", lambda: None)
+    with pytest.raises(SystemExit) as exc:
+        cli.main(argv)
+    said = f"{exc.value.code} {capsys.readouterr().err}"
+    assert exc.value.code not in (0, None) and says in said, said[-1000:]
 
 
 _SHARD_SCRIPT = r"""
