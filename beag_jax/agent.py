@@ -50,6 +50,13 @@ class AgentConfig:
             raise ValueError(f"agent.random_action_prob={self.random_action_prob}; in [0, 1]")
         if self.actor_update_every < 1 or self.target_update_every < 1:
             raise ValueError("agent.actor_update_every and target_update_every must be >= 1")
+        for name in ("target_noise", "action_l2", "explore_noise"):
+            if not getattr(self, name) >= 0:
+                raise ValueError(f"agent.{name}={getattr(self, name)}; must be >= 0")
+        hidden = self.networks.hidden
+        if not hidden or not all(isinstance(h, int) and h >= 1 for h in hidden):
+            raise ValueError(f"agent.networks.hidden={hidden!r}; must be one or more layer "
+                             "widths, each an int >= 1")
         if self.networks.compute_dtype not in ("float32", "bfloat16"):
             raise ValueError(f"agent.networks.compute_dtype={self.networks.compute_dtype!r}; "
                              "allowed: float32, bfloat16")

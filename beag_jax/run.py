@@ -201,6 +201,10 @@ def train_run(
     hparams = _check_hparams(cfg, hparams or {}, len(seed_list))
     if checkpoint_every < 1:
         raise ValueError(f"checkpoint_every={checkpoint_every}; must be >= 1")
+    if max_epochs is not None and max_epochs < 1:
+        raise ValueError(f"max_epochs={max_epochs}; must be >= 1 (or None: the config's epochs)")
+    if time_budget_s is not None and not time_budget_s > 0:
+        raise ValueError(f"time_budget_s={time_budget_s}; must be > 0 (or None: no budget)")
     kw = dict(base_seed=base_seed, resume=resume, max_epochs=max_epochs,
               checkpoint_every=checkpoint_every, graph_every=graph_every, progress=progress,
               on_epoch=on_epoch, time_budget_s=time_budget_s, save_checkpoints=save_checkpoints,

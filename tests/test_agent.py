@@ -11,7 +11,7 @@ import envs
 from beag_jax import buffer as B
 from beag_jax import losses as L
 from beag_jax.agent import AgentConfig, make_agent
-from beag_jax.networks import Networks, TwinCritic, distance_from_q, q_from_distance
+from beag_jax.networks import NetworkConfig, Networks, TwinCritic, distance_from_q, q_from_distance
 
 
 def test_distance_q_mapping_and_inverse():
@@ -277,16 +277,21 @@ def test_exploration_noise_and_random_actions(point_env, key):
     assert d.shape == (3,) and bool(jnp.all(d >= 0))
 
 
-def test_bad_agent_config(point_env):
-    with pytest.raises(ValueError, match="gamma"):
-        make_agent(AgentConfig(gamma=1.0), point_env)
+@pytest.mark.parametrize("kw,match", [
+    ({"gamma": 1.0}, "gamma=1.0"),
+    ({"explore_noise": -0.1}, "explore_noise=-0.1"),
+    ({"target_noise": -1.0}, "target_noise=-1.0"),
+    ({"networks": NetworkConfig(hidden=(0,))}, r"hidden=\(0,\)"),
+    ({"networks": NetworkConfig(hidden=())}, r"hidden=\(\)"),
+])
+def test_bad_agent_config(point_env, kw, match):
+    with pytest.raises(ValueError, match=match):
+        make_agent(AgentConfig(**kw), point_env)
 
 
 def test_bfloat16_compute_keeps_float32_params_and_tracks_float32_losses(point_env, key):
     """networks.compute_dtype='bfloat16': matmuls in bf16, parameters/outputs/losses in f32,
     losses within bf16 rounding of the float32 agent's on the same batch."""
-    from beag_jax.networks import NetworkConfig
-
     out = {}
     for dtype in ("float32", "bfloat16"):
         cfg = AgentConfig(networks=NetworkConfig(hidden=(64, 64), compute_dtype=dtype))

@@ -193,6 +193,17 @@ def test_bad_configs_are_refused_before_compiling(kw, field):
         make_train(cfg, envs.make("point-maze-u", max_episode_steps=40))
 
 
+@pytest.mark.parametrize("kw,match", [
+    ({"max_epochs": 0}, "max_epochs=0"), ({"time_budget_s": -1.0}, "time_budget_s=-1.0"),
+    ({"checkpoint_every": 0}, "checkpoint_every=0"), ({"seeds": []}, "seeds=")])
+def test_bad_run_arguments_are_refused_before_anything_is_written(tmp_path, kw, match):
+    from beag_jax.run import train_run
+
+    with pytest.raises(ValueError, match=match):
+        train_run(tiny(), str(tmp_path / "run"), **{"seeds": 1, **kw})
+    assert not (tmp_path / "run").exists()
+
+
 def test_integrator_reaches_the_mujoco_model():
     from beag_jax.run import make_env
 
