@@ -191,6 +191,8 @@ class TrainConfig:
             raise ValueError(f"failure_rule={self.failure_rule!r}; allowed: {FAILURE_RULES}")
         if self.updates_per_env_step < 0:
             raise ValueError(f"updates_per_env_step={self.updates_per_env_step}; must be >= 0")
+        if not self.constant_weight > 0:
+            raise ValueError(f"constant_weight={self.constant_weight}; must be > 0")
         if self.reach_radius is not None and not self.reach_radius > 0:
             raise ValueError(f"reach_radius={self.reach_radius}; must be > 0")
         if self.graph.tolerance <= 0:

@@ -64,6 +64,14 @@ class GraphConfig:
             raise ValueError(f"graph.delta0={self.delta0}; must be > 0")
         if self.max_degree < 1:
             raise ValueError(f"graph.max_degree={self.max_degree}; must be >= 1")
+        if self.grid_origin is not None and len(self.grid_origin) != len(goal_low):
+            raise ValueError(f"graph.grid_origin={self.grid_origin}; must give one coordinate "
+                             f"per goal axis ({len(goal_low)}) or be None")
+        if not self.refine_bounds_margin >= 0:
+            raise ValueError(f"graph.refine_bounds_margin={self.refine_bounds_margin}; "
+                             "must be >= 0")
+        if not self.random_edge_radius > 0:
+            raise ValueError(f"graph.random_edge_radius={self.random_edge_radius}; must be > 0")
         if self.layout == "random" and self.num_random_nodes < 1:
             raise ValueError(
                 f"graph.num_random_nodes={self.num_random_nodes}; layout='random' needs >= 1"

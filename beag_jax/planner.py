@@ -99,6 +99,15 @@ class PlannerConfig:
                 "planner penalties must satisfy 0 < removed_penalty < cut_penalty; got "
                 f"{self.removed_penalty}, {self.cut_penalty}"
             )
+        for name, ok, allowed in (
+                ("attach_radius", self.attach_radius > 0, "> 0"),
+                ("attach_weight", self.attach_weight >= 0, ">= 0 (a distance)"),
+                ("direct_radius", self.direct_radius >= 0, ">= 0"),
+                ("attach_candidates", self.attach_candidates >= 1, ">= 1"),
+                ("flat_penalty", self.flat_penalty is None or self.flat_penalty > 0,
+                 "> 0 or None")):
+            if not ok:
+                raise ValueError(f"planner.{name}={getattr(self, name)}; must be {allowed}")
         if self.dense_slots is not None and self.dense_slots < 1:
             raise ValueError(f"planner.dense_slots={self.dense_slots}; must be >= 1 or None")
         if self.wide_rows is not None and self.wide_rows < 0:

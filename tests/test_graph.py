@@ -67,6 +67,9 @@ def test_released_odd_grid_and_random_layout(key):
         ({"layout": "hex"}, "layout"),
         ({"connectivity": "king"}, "connectivity"),
         ({"max_degree": 4}, "max_degree"),
+        ({"grid_origin": (0.0,)}, r"grid_origin=\(0.0,\); must give one coordinate per"),
+        ({"refine_bounds_margin": -1.0}, "refine_bounds_margin=-1.0"),
+        ({"random_edge_radius": 0.0}, "random_edge_radius=0.0"),
     ],
 )
 def test_bad_config_is_refused_with_the_field_name(kw, match):

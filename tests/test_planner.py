@@ -121,11 +121,14 @@ def test_find_path_vmaps_over_seeds_and_envs(grid):
         np.testing.assert_array_equal(batched.nodes[i], single.nodes)
 
 
-def test_bad_planner_config():
-    with pytest.raises(ValueError, match="attach_rule"):
-        P.make_find_path(P.PlannerConfig(attach_rule="nearest"), G.euclidean_distance)
-    with pytest.raises(ValueError, match="removed_penalty"):
-        P.make_find_path(P.PlannerConfig(removed_penalty=1e8), G.euclidean_distance)
+@pytest.mark.parametrize("kw,match", [
+    ({"attach_rule": "nearest"}, "attach_rule"), ({"removed_penalty": 1e8}, "removed_penalty"),
+    ({"attach_radius": 0.0}, "attach_radius=0.0"), ({"attach_weight": -1.0}, "attach_weight=-1"),
+    ({"direct_radius": -1.0}, "direct_radius=-1.0"),
+    ({"attach_candidates": 0}, "attach_candidates=0"), ({"flat_penalty": 0.0}, "flat_penalty=0")])
+def test_bad_planner_config(kw, match):
+    with pytest.raises(ValueError, match=match):
+        P.make_find_path(P.PlannerConfig(**kw), G.euclidean_distance)
 
 
 # ---- Oracle runs (no learning): the planner's own behaviour -------------------------------

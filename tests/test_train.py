@@ -186,6 +186,7 @@ def test_evaluation_does_not_change_training_state(compiled):
     ({"physics": "bullet"}, "physics"),
     ({"physics": "mujoco"}, "physics"),  # nor here
     ({"physics_threads": 2}, "physics_threads"),  # C MuJoCo's pool, without C MuJoCo
+    ({"constant_weight": -1.0}, "constant_weight=-1.0"),
 ])
 def test_bad_configs_are_refused_before_compiling(kw, field):
     cfg = tiny(**kw)
