@@ -100,6 +100,10 @@ def _prelude(argv, cls, prog):
     default = cls(env=known.env, preset=known.preset,
                   config=get_preset(known.preset, known.env, envs.make(known.env)))
     args = tyro.cli(cls, default=default, args=argv, prog=prog)
+    if args.config.env != known.env:  # the preset's per-env defaults came from --env
+        raise SystemExit(f"--config.env {args.config.env!r} differs from --env {known.env!r}: "
+                         "name the environment with --env alone (it picks the preset's "
+                         "per-environment defaults)")
     if args.seeds < 1:
         raise SystemExit(f"--seeds {args.seeds}: must be >= 1")
     if args.steps is not None:

@@ -87,6 +87,9 @@ def replace_path(cfg, path: str, value):
 
 def plan(cfg: TrainConfig, grid: dict[str, list[str]], seeds: list[int]):
     """[(name, static config, seeds per row, traced hparams per row, combos)] for the grid."""
+    if "env" in grid:  # each env has its own preset defaults (budgets, grid, tau_t)
+        raise ValueError("--grid env=...: sweep one environment per `beag sweep` (--env picks "
+                         "its preset's defaults); run one sweep per environment")
     values = {k: [_convert(cfg, k, v) for v in vs] for k, vs in grid.items()}
     traced = {k: v for k, v in values.items() if k in TRACED_FIELDS}
     static = {k: v for k, v in values.items() if k not in TRACED_FIELDS}

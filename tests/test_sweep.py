@@ -29,6 +29,7 @@ def test_grid_splits_traced_from_static_fields():
 @pytest.mark.parametrize("spec, match", [
     (["tau_n"], "expected FIELD=V1"), (["nope=1"], "not a TrainConfig field"),
     (["tau_n=x"], "cannot be read"), (["tau_n=1", "tau_n=2"], "given twice"),
+    (["env=antmaze-u,point-maze-u"], "one environment per"),
 ])
 def test_bad_grids_are_refused(spec, match):
     with pytest.raises(ValueError, match=match):

@@ -421,6 +421,8 @@ def test_cli_train_writes_config_metrics_and_plots(tmp_path, capsys, monkeypatch
     bad = subprocess.run(resume + ["--seeds", "4"], capture_output=True, text=True, timeout=120)
     assert bad.returncode != 0 and "--time-budget-s" in (bad.stderr + bad.stdout)
     _cli_refuses(["train", "--env", "nope"], "valid names", capsys, monkeypatch)
+    _cli_refuses(["train", "--config.env", "antmaze-u"], "differs from --env 'point-maze-u'",
+                 capsys, monkeypatch)
     # `beag eval --coverage` maps success per tile from the last checkpoint (Figure 6).
     ev = [sys.executable, "-m", "beag_jax.cli", "eval", str(out)]
     res = subprocess.run(ev + ["--coverage", "--tile", "8", "--goals-per-tile", "2"],
