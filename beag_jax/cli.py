@@ -241,10 +241,16 @@ def _report(res):
     print("plots:", ", ".join(plots))
 
 
+def _check_run_dir(p: argparse.ArgumentParser, run_dir: str) -> None:
+    if not os.path.exists(os.path.join(run_dir, "config.json")):
+        p.error(f"run_dir={run_dir!r}: no config.json there (not a run directory)")
+
+
 def _plot(argv):
     p = argparse.ArgumentParser(prog="beag plot", description="Plot a run directory.")
     p.add_argument("run_dir")
     a = p.parse_args(argv)
+    _check_run_dir(p, a.run_dir)
     from beag_jax.plots import plot_run
     from beag_jax.run import config_from_dict, make_env
 
@@ -271,8 +277,7 @@ def _eval(argv):
     a = p.parse_args(argv)
     if not a.coverage and (a.tile is not None or a.goals_per_tile is not None):
         p.error("--tile and --goals-per-tile go with --coverage")
-    if not os.path.exists(os.path.join(a.run_dir, "config.json")):
-        p.error(f"run_dir={a.run_dir!r}: no config.json there (not a run directory)")
+    _check_run_dir(p, a.run_dir)
     from beag_jax.evaluate import coverage_run, evaluate_run
 
     try:

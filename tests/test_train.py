@@ -436,6 +436,8 @@ def test_cli_train_writes_config_metrics_and_plots(tmp_path, capsys, monkeypatch
     for args, says in ((["--tile", "8"], "go with --coverage"),
                        (["--coverage", "--goals-per-tile", "0"], "goals_per_tile=0")):
         _cli_refuses(["eval", str(out), *args], says, capsys, monkeypatch)
+    for cmd in ("eval", "plot"):
+        _cli_refuses([cmd, str(tmp_path)], "no config.json there", capsys, monkeypatch)
 
 
 def _cli_refuses(argv, says, capsys, monkeypatch):
