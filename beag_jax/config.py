@@ -164,6 +164,10 @@ class TrainConfig:
             raise ValueError(
                 f"env={self.env!r}; allowed: {', '.join(envs_registry.list_envs())}"
             )
+        if getattr(env, "name", self.env) != self.env:
+            raise ValueError(f"env={self.env!r}, but the environment passed is {env.name!r}: "
+                             "build it from the config (beag_jax.run.make_env) or name it in "
+                             "the config")
         self.env_kwargs()
         if self.goal_setting not in ("fixed", "random"):
             raise ValueError(f"goal_setting={self.goal_setting!r}; allowed: fixed, random")

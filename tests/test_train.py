@@ -194,6 +194,12 @@ def test_bad_configs_are_refused_before_compiling(kw, field):
         make_train(cfg, envs.make("point-maze-u", max_episode_steps=40))
 
 
+def test_a_config_is_refused_with_another_environment():
+    with pytest.raises(ValueError, match="env='point-maze-u', but the environment passed is "
+                                         "'reacher3d-wall'"):
+        make_train(tiny(), envs.make("reacher3d-wall"))
+
+
 @pytest.mark.parametrize("kw,match", [
     ({"max_epochs": 0}, "max_epochs=0"), ({"time_budget_s": -1.0}, "time_budget_s=-1.0"),
     ({"checkpoint_every": 0}, "checkpoint_every=0"), ({"seeds": []}, "seeds=")])
