@@ -41,7 +41,10 @@ class TrainConfig:
     nothing but the wall-clock; None = all at once, at least num_envs, at most 256 and at most
     what the buffer holds besides one training round."""
     episodes_per_epoch: int = 15
-    """Training episodes between evaluations (released n_cycles = 15)."""
+    """Training episodes between evaluations (released n_cycles = 15). An epoch runs whole
+    rounds of num_envs parallel episodes, floor(episodes_per_epoch / num_envs) of them and at
+    least one: at the default 8 envs, 8 episodes. Give a multiple of num_envs for exactly this
+    many (`beag train` says when it rounds)."""
     eval_episodes: int = 10
     """Deterministic evaluation episodes per epoch, planner in the loop."""
     episode_length: int | None = None
@@ -104,6 +107,11 @@ class TrainConfig:
     @property
     def rounds_per_epoch(self) -> int:
         return max(1, self.episodes_per_epoch // self.num_envs)
+
+    @property
+    def episodes_per_epoch_run(self) -> int:
+        """Training episodes an epoch really runs (see `episodes_per_epoch`)."""
+        return self.rounds_per_epoch * self.num_envs
 
     @property
     def warmup_parallel(self) -> int:

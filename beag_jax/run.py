@@ -321,7 +321,8 @@ def _write_meta(run_dir, cfg, seed_list, base_seed, trainer, hparams,
                 make_distance_fn=None) -> None:
     meta = {"config": config_to_dict(cfg), "seeds": seed_list, "base_seed": base_seed,
             "hparams": hparams, "num_epochs": trainer.num_epochs,
-            "steps_per_epoch": trainer.steps_per_epoch, "warmup_steps": trainer.warmup_steps}
+            "steps_per_epoch": trainer.steps_per_epoch, "warmup_steps": trainer.warmup_steps,
+            "episodes_per_epoch_run": cfg.episodes_per_epoch_run}
     if make_distance_fn is not None:  # cfg.edge_weights is not what priced the edges
         fn = make_distance_fn if hasattr(make_distance_fn, "__qualname__") else \
             type(make_distance_fn)  # a callable object: name its class
@@ -344,6 +345,11 @@ def _train_seeds(cfg: TrainConfig, run_dir: str, seed_list: list[int],
     os.makedirs(run_dir, exist_ok=True)
     if not resume:
         _write_meta(run_dir, cfg, seed_list, base_seed, trainer, hparams, make_distance_fn)
+        if cfg.episodes_per_epoch_run != cfg.episodes_per_epoch:
+            print(f"note: an epoch runs {cfg.episodes_per_epoch_run} training episodes "
+                  f"({cfg.rounds_per_epoch} round(s) of num_envs={cfg.num_envs}), not "
+                  f"episodes_per_epoch={cfg.episodes_per_epoch}; give a multiple of num_envs "
+                  "for exactly that many")
     keys = seed_keys(base_seed, seed_list)
     hp = jax.vmap(lambda i: default_hparams(cfg, env, **{f: jnp.asarray(v)[i]
                                                          for f, v in hparams.items()}))(

@@ -194,6 +194,15 @@ def test_bad_configs_are_refused_before_compiling(kw, field):
         make_train(cfg, envs.make("point-maze-u", max_episode_steps=40))
 
 
+@pytest.mark.parametrize("episodes,num_envs,run", [(15, 8, 8), (16, 8, 16), (3, 8, 8),
+                                                     (15, 1, 15), (128, 128, 128)])
+def test_an_epoch_runs_whole_rounds_of_parallel_episodes(episodes, num_envs, run):
+    cfg = tiny(episodes_per_epoch=episodes, num_envs=num_envs)
+    env = envs.make("point-maze-u", max_episode_steps=40)
+    assert cfg.episodes_per_epoch_run == run
+    assert cfg.steps_per_epoch(env) == run * 40
+
+
 def test_a_config_is_refused_with_another_environment():
     with pytest.raises(ValueError, match="env='point-maze-u', but the environment passed is "
                                          "'reacher3d-wall'"):
