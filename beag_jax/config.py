@@ -35,11 +35,13 @@ class TrainConfig:
     total_env_steps: int = 1_020_000
     """Env steps per seed, warm-up included (released U-maze: 1.02M)."""
     warmup_episodes: int = 200
-    """Episodes of uniform random actions before learning and planning (released: 200)."""
+    """Episodes of uniform random actions before learning and planning (released: 200),
+    run in whole rounds of `warmup_envs` parallel episodes (rounded up)."""
     warmup_envs: int | None = None
     """Parallel envs for the warm-up episodes. They take no policy, so batching them changes
     nothing but the wall-clock; None = all at once, at least num_envs, at most 256 and at most
-    what the buffer holds besides one training round."""
+    what the buffer holds besides one training round, and among those the widest that divides
+    warmup_episodes if one is at least half as wide."""
     episodes_per_epoch: int = 15
     """Training episodes between evaluations (released n_cycles = 15). An epoch runs whole
     rounds of num_envs parallel episodes, floor(episodes_per_epoch / num_envs) of them and at
@@ -113,12 +115,31 @@ class TrainConfig:
         """Training episodes an epoch really runs (see `episodes_per_epoch`)."""
         return self.rounds_per_epoch * self.num_envs
 
+    def rounding_notes(self) -> list[str]:
+        """Where whole rounds of parallel episodes change an episode count that was asked for."""
+        notes = []
+        if self.episodes_per_epoch_run != self.episodes_per_epoch:
+            notes.append(f"an epoch runs {self.episodes_per_epoch_run} training episodes "
+                         f"({self.rounds_per_epoch} round(s) of num_envs={self.num_envs}), not "
+                         f"episodes_per_epoch={self.episodes_per_epoch}; give a multiple of "
+                         "num_envs for exactly that many")
+        warm = self.warmup_rounds * self.warmup_parallel
+        if warm != self.warmup_episodes:
+            notes.append(f"the warm-up runs {warm} episodes ({self.warmup_rounds} round(s) of "
+                         f"{self.warmup_parallel} parallel envs), not warmup_episodes="
+                         f"{self.warmup_episodes}")
+        return notes
+
     @property
     def warmup_parallel(self) -> int:
         if self.warmup_envs is not None:
             return self.warmup_envs
         room = self.buffer.capacity_episodes - self.num_envs
-        return max(self.num_envs, min(self.warmup_episodes, 256, room))
+        cap = min(self.warmup_episodes, 256, room)
+        # The widest batch from cap down to cap / 2 that divides warmup_episodes, so that the
+        # rounds hold exactly that many (released S, pi: 500 = 2 x 250; Complex: 700 = 4 x 175).
+        exact = [p for p in range(cap, (cap - 1) // 2, -1) if self.warmup_episodes % p == 0]
+        return max(self.num_envs, exact[0] if exact else cap)
 
     @property
     def warmup_rounds(self) -> int:

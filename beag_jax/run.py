@@ -345,11 +345,8 @@ def _train_seeds(cfg: TrainConfig, run_dir: str, seed_list: list[int],
     os.makedirs(run_dir, exist_ok=True)
     if not resume:
         _write_meta(run_dir, cfg, seed_list, base_seed, trainer, hparams, make_distance_fn)
-        if cfg.episodes_per_epoch_run != cfg.episodes_per_epoch:
-            print(f"note: an epoch runs {cfg.episodes_per_epoch_run} training episodes "
-                  f"({cfg.rounds_per_epoch} round(s) of num_envs={cfg.num_envs}), not "
-                  f"episodes_per_epoch={cfg.episodes_per_epoch}; give a multiple of num_envs "
-                  "for exactly that many")
+        for note in cfg.rounding_notes():
+            print("note:", note)
     keys = seed_keys(base_seed, seed_list)
     hp = jax.vmap(lambda i: default_hparams(cfg, env, **{f: jnp.asarray(v)[i]
                                                          for f, v in hparams.items()}))(

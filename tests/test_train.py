@@ -201,6 +201,22 @@ def test_an_epoch_runs_whole_rounds_of_parallel_episodes(episodes, num_envs, run
     env = envs.make("point-maze-u", max_episode_steps=40)
     assert cfg.episodes_per_epoch_run == run
     assert cfg.steps_per_epoch(env) == run * 40
+    assert any("an epoch runs" in n for n in cfg.rounding_notes()) == (run != episodes)
+
+
+@pytest.mark.parametrize("name,parallel,rounds", [("antmaze-u", 200, 1), ("antmaze-s", 250, 2),
+                                                  ("antmaze-complex", 175, 4)])
+def test_the_released_warm_ups_run_exactly_in_whole_rounds(name, parallel, rounds):
+    cfg = get_preset("paper", name, envs.make(name))
+    assert (cfg.warmup_parallel, cfg.warmup_rounds) == (parallel, rounds)
+    assert parallel * rounds == cfg.warmup_episodes and cfg.rounding_notes()[1:] == []
+
+
+def test_a_warm_up_rounded_up_to_whole_rounds_is_said():
+    cfg = tiny(warmup_episodes=3, warmup_envs=2)  # 2 rounds of 2
+    assert cfg.rounding_notes() == ["the warm-up runs 4 episodes (2 round(s) of 2 parallel "
+                                    "envs), not warmup_episodes=3"]
+    assert tiny().rounding_notes() == []
 
 
 def test_a_config_is_refused_with_another_environment():
