@@ -13,7 +13,7 @@ import pytest
 
 from beag_jax import distributed
 from tests import subprocess_xla_flags
-from tests.test_train import assert_same_metrics
+from tests.test_train import assert_same_metrics, tiny
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -94,7 +94,12 @@ def test_resolve_reads_flags_then_environment(monkeypatch):
 
 
 def test_two_processes_equal_one_and_resume_after_a_kill(tmp_path):
-    single = _rows(_launch(tmp_path / "one", 1, 3))
+    from beag_jax.run import train_run
+
+    # One process: this one (as _SCRIPT runs it without the distributed runtime).
+    single = json.loads(json.dumps(train_run(
+        tiny(total_env_steps=80 + 3 * 80), str(tmp_path / "one"), seeds=[0, 1, 2],
+        progress=False, checkpoint_every=1).rows))
     # Two processes, killed: process 1 dies once it checkpointed its first epoch (it stalls
     # there, so the kill lands at a known point however fast the epochs run).
     procs = _launch(tmp_path / "two", 2, 3, stall="1:1")

@@ -495,16 +495,18 @@ print(json.dumps(res.rows))
 
 
 def test_seeds_sharded_over_forced_host_devices_equal_unsharded(tmp_path):
-    out = {}
-    for n in (1, 2):
-        env = {**os.environ, "XLA_FLAGS": subprocess_xla_flags(devices=n),
-               "JAX_PLATFORMS": "cpu"}
-        res = subprocess.run([sys.executable, "-c", _SHARD_SCRIPT, str(tmp_path / f"d{n}"),
-                              str(n)], capture_output=True, text=True, env=env, timeout=900,
-                             cwd=os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-        assert res.returncode == 0, res.stderr[-2000:]
-        out[n] = json.loads(res.stdout.strip().splitlines()[-1])
-    assert_same_metrics(out[1], out[2], rel=1e-4, abs=1e-5)
+    from beag_jax.run import train_run
+
+    # Unsharded: here, on this process's one device; sharded: a process with two.
+    assert jax.device_count() == 1
+    one = train_run(tiny(), str(tmp_path / "d1"), seeds=[0, 1], progress=False, max_epochs=1)
+    env = {**os.environ, "XLA_FLAGS": subprocess_xla_flags(devices=2), "JAX_PLATFORMS": "cpu"}
+    res = subprocess.run([sys.executable, "-c", _SHARD_SCRIPT, str(tmp_path / "d2"), "2"],
+                         capture_output=True, text=True, env=env, timeout=900,
+                         cwd=os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    assert res.returncode == 0, res.stderr[-2000:]
+    two = json.loads(res.stdout.strip().splitlines()[-1])
+    assert_same_metrics(json.loads(json.dumps(one.rows)), two, rel=1e-4, abs=1e-5)
 
 
 def test_bounded_replanning_serves_highest_priority_first():
