@@ -171,8 +171,9 @@ def _train_and_report(run):
 @contextlib.contextmanager
 def _stop_on_sigterm():
     """SIGTERM (a scheduler's stop, `kill`) ends training after the epoch in progress, which is
-    checkpointed (beag_jax.run.train_run's `stop_requested`); a second SIGTERM stops at once,
-    as Ctrl-C does, keeping the rows written so far."""
+    checkpointed (beag_jax.run.train_run's `stop_requested`); a second SIGTERM stops without a
+    checkpoint, as Ctrl-C does, keeping the rows written so far. Both act once Python runs
+    again: not inside a compiled epoch, whose wait (device_get) runs no handler."""
     received = []
 
     def on_sigterm(signum, frame):
