@@ -123,10 +123,10 @@ class TrainConfig:
                          f"({self.rounds_per_epoch} round(s) of num_envs={self.num_envs}), not "
                          f"episodes_per_epoch={self.episodes_per_epoch}; give a multiple of "
                          "num_envs for exactly that many")
-        warm = self.warmup_rounds * self.warmup_parallel
-        if warm != self.warmup_episodes:
-            notes.append(f"the warm-up runs {warm} episodes ({self.warmup_rounds} round(s) of "
-                         f"{self.warmup_parallel} parallel envs), not warmup_episodes="
+        if self.warmup_episodes_run != self.warmup_episodes:
+            notes.append(f"the warm-up runs {self.warmup_episodes_run} episodes "
+                         f"({self.warmup_rounds} round(s) of {self.warmup_parallel} parallel "
+                         "envs), not warmup_episodes="
                          f"{self.warmup_episodes}")
         return notes
 
@@ -138,22 +138,27 @@ class TrainConfig:
         cap = min(self.warmup_episodes, 256, room)
         # The widest batch from cap down to cap / 2 that divides warmup_episodes, so that the
         # rounds hold exactly that many (released S, pi: 500 = 2 x 250; Complex: 700 = 4 x 175).
-        exact = [p for p in range(cap, (cap - 1) // 2, -1) if self.warmup_episodes % p == 0]
-        return max(self.num_envs, exact[0] if exact else cap)
+        exact = (p for p in range(cap, (cap - 1) // 2, -1) if self.warmup_episodes % p == 0)
+        return max(self.num_envs, next(exact, cap))
 
     @property
     def warmup_rounds(self) -> int:
         return -(-self.warmup_episodes // self.warmup_parallel)
 
     @property
+    def warmup_episodes_run(self) -> int:
+        """Warm-up episodes really run (see `warmup_episodes`)."""
+        return self.warmup_rounds * self.warmup_parallel
+
+    @property
     def updates_per_vector_step(self) -> int:
         return max(0, round(self.num_envs * self.updates_per_env_step))
 
     def steps_per_epoch(self, env) -> int:
-        return self.rounds_per_epoch * self.num_envs * self.horizon(env)
+        return self.episodes_per_epoch_run * self.horizon(env)
 
     def warmup_steps(self, env) -> int:
-        return self.warmup_rounds * self.warmup_parallel * self.horizon(env)
+        return self.warmup_episodes_run * self.horizon(env)
 
     def num_epochs(self, env) -> int:
         return max(1, -(-(self.total_env_steps - self.warmup_steps(env))
