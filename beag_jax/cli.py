@@ -158,41 +158,72 @@ def _train(argv):
 
 def _train_and_report(run):
     """Train (a bad value: a one-line error), report, and exit 130 if it was interrupted."""
-    try:
-        with _stop_on_sigterm() as stop_requested:
-            res = run(stop_requested)
-    except ValueError as e:
-        raise SystemExit(f"error: {e}") from None
+    with _stop_on_signals() as stop:
+        try:
+            res = run(stop.requested)
+        except ValueError as e:
+            raise SystemExit(f"error: {e}") from None
+        except KeyboardInterrupt:  # before the first epoch (in the warm-up): nothing to keep
+            stop.exit_now("interrupted before the first epoch ended")
+    if stop.hard:
+        # no report: its plots would queue jax work behind the epoch that runs on
+        stop.exit_now(f"plot what was kept with `beag plot {res.run_dir}`")
     _report(res)
     if res.interrupted:
         raise SystemExit(130)
 
 
+class _Stop:
+    """What `_stop_on_signals` heard. `requested()` is train_run's `stop_requested`."""
+
+    def __init__(self):
+        self.received, self.hard = [], False
+
+    def requested(self):
+        return self.received[0] if self.received else None
+
+    def exit_now(self, why=None):
+        """Exit 130 at once. After a hard stop the epoch in flight runs on (a compiled program
+        cannot be cancelled) and a normal exit would wait for it, however long it takes."""
+        if why:
+            print(f"stopping: {why}")
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(130)
+
+
 @contextlib.contextmanager
-def _stop_on_sigterm():
+def _stop_on_signals():
     """SIGTERM (a scheduler's stop, `kill`) ends training after the epoch in progress, which is
-    checkpointed (beag_jax.run.train_run's `stop_requested`); a second SIGTERM stops without a
-    checkpoint, as Ctrl-C does, keeping the rows written so far. Both act once Python runs
-    again: not inside a compiled epoch, whose wait (device_get) runs no handler."""
-    received = []
+    checkpointed (beag_jax.run.train_run's `stop_requested`). A second SIGTERM, or Ctrl-C,
+    stops now: the epoch in progress is lost, the rows and checkpoints written before it are
+    kept, and the process exits 130 without waiting for that epoch's program to end (a normal
+    exit would wait for it, and forever for an epoch that hangs). Signals are heard while an
+    epoch runs, not while XLA compiles, which holds the interpreter until it is done."""
+    stop = _Stop()
 
     def on_sigterm(signum, frame):
-        if received:
-            raise KeyboardInterrupt
-        received.append("SIGTERM")  # no print here: tqdm may be mid-write on this thread
+        if stop.received:
+            stop.hard = True
+            raise KeyboardInterrupt("second SIGTERM")
+        stop.received.append("SIGTERM")  # no print here: tqdm may be mid-write on this thread
 
-    def stop_requested():
-        return received[0] if received else None
+    def on_sigint(signum, frame):
+        stop.hard = True
+        raise KeyboardInterrupt("Ctrl-C")
 
     try:
-        previous = signal.signal(signal.SIGTERM, on_sigterm)
+        previous = {sig: signal.signal(sig, handler)
+                    for sig, handler in ((signal.SIGTERM, on_sigterm),
+                                         (signal.SIGINT, on_sigint))}
     except ValueError:  # not the main thread: leave signals alone
-        yield None
+        yield stop
         return
     try:
-        yield stop_requested
+        yield stop
     finally:
-        signal.signal(signal.SIGTERM, previous)
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
 
 
 def _sweep(argv):
@@ -203,16 +234,20 @@ def _sweep(argv):
     args, resume = _prelude(argv, SweepArgs, "beag sweep")
     if resume:
         raise SystemExit("beag sweep: resume each run with `beag train --resume OUT/NAME`")
-    try:
-        with _stop_on_sigterm() as stop_requested:
+    with _stop_on_signals() as stop:
+        try:
             path = run_sweep(args.config, args.out, parse_grid(list(args.grid)),
                              list(range(args.seeds)), progress=True,
-                             stop_requested=stop_requested, **_run_kw(args))
-    except ValueError as e:
-        raise SystemExit(f"error: {e}") from None
+                             stop_requested=stop.requested, **_run_kw(args))
+        except ValueError as e:
+            raise SystemExit(f"error: {e}") from None
+        except KeyboardInterrupt:
+            stop.exit_now("interrupted before the run's first epoch ended")
     if path is None:
         print(f"sweep stopped before its end; resume the stopped run with `beag train --resume "
               f"{args.out}/NAME` (the runs not started have no directory)")
+        if stop.hard:
+            stop.exit_now()
         raise SystemExit(130)
     if jax.process_index() == 0:
         print(open(path).read())

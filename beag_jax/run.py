@@ -184,7 +184,14 @@ def train_run(
     reason (a string): that epoch is checkpointed, so `--resume` loses nothing. `beag train`
     passes one that SIGTERM sets. Polling, rather than raising from the signal handler, is what
     makes the stop certain: an exception raised at an arbitrary bytecode can be swallowed (a
-    finalizer, a library's callback) and the run then goes on to its end.
+    finalizer, a library's callback) and the run then goes on to its end. It is also polled
+    while an epoch runs (see `wait_for`), to say that the stop was heard.
+
+    A KeyboardInterrupt (Ctrl-C; `beag train` raises one on a second SIGTERM) is heard while
+    an epoch runs too: the rows and checkpoints written so far are kept and the result says
+    `interrupted`. The epoch's compiled program cannot be cancelled: it runs on, and the
+    interpreter's exit waits for it (a process stopped in an epoch that never ended never
+    exited, as measured here), which is why `beag train` then ends with os._exit.
 
     Each metrics row also carries the host's clock, which is not a training metric (a resumed
     run matches an uninterrupted one in every other key): `time/process_s`, seconds since this
@@ -278,6 +285,24 @@ def compilation_cache_counter():
                     **{k: _cache_events[k] - start[k] for k in start}}
 
 
+def wait_for(tree, while_waiting=None, max_sleep_s: float = 0.05):
+    """Block until every array in `tree` is computed, in short sleeps, calling
+    `while_waiting()` between them: train_run says there that a stop was heard while an epoch,
+    which can take minutes, runs on to its checkpoint. (jaxlib's own blocking wait runs signal
+    handlers too, as measured with jax 0.10.2, so a handler that raises gets through either
+    way.) The sleep grows from 1 ms to `max_sleep_s`: a short epoch waits at most about as long
+    again as it ran."""
+    # (typed PRNG keys have no is_ready: the arrays computed beside them say it for them)
+    leaves = [x for x in jax.tree.leaves(tree) if hasattr(x, "is_ready")]
+    sleep_s = 1e-3
+    while not all(x.is_ready() for x in leaves):
+        if while_waiting is not None:
+            while_waiting()
+        time.sleep(sleep_s)
+        sleep_s = min(2 * sleep_s, max_sleep_s)
+    return tree
+
+
 def _interrupted(reason: str, epochs_done: int, last_checkpoint: int | None,
                  run_dir: str) -> str:
     """run_info's stopped_early_reason for a stop from outside; says where --resume starts."""
@@ -359,7 +384,7 @@ def _train_seeds(cfg: TrainConfig, run_dir: str, seed_list: list[int],
     init_fn = jax.jit(jax.vmap(trainer.init))
     epoch_fn = jax.jit(jax.vmap(trainer.epoch), donate_argnums=0)
     t0 = time.time()
-    state = jax.block_until_ready(init_fn(keys, hp))
+    state = wait_for(init_fn(keys, hp))
     init_s = time.time() - t0
     # (no checkpoints folder at all for a run that keeps none)
     mgr = (checkpoint.manager(os.path.join(run_dir, "checkpoints"))
@@ -388,11 +413,21 @@ def _train_seeds(cfg: TrainConfig, run_dir: str, seed_list: list[int],
     compile_s, stopped, epoch_s, early, interrupted = 0.0, False, [], None, False
     epochs_done = start_epoch
     last_checkpoint = start_epoch if resume else None
+    announced = []
+
+    def announce_stop():
+        # said while the epoch runs, which can be minutes: the stop is heard, and how to hasten it
+        if stop_requested is None or announced or not stop_requested():
+            return
+        announced.append(True)
+        msg = (f"{stop_requested()}: stopping after epoch {epochs_done + 1}, which is running "
+               "and will be checkpointed; send it again to stop now, without that epoch")
+        (bar.write if bar is not None else print)(msg)
     try:
         for ep in range(start_epoch, last):
             t_ep = time.time()
             state, metrics = epoch_fn(state)
-            metrics = jax.device_get(metrics)
+            metrics = jax.device_get(wait_for(metrics, announce_stop))
             dt = time.time() - t_ep
             epoch_s.append(round(dt, 3))
             if ep == start_epoch:
@@ -439,8 +474,9 @@ def _train_seeds(cfg: TrainConfig, run_dir: str, seed_list: list[int],
                 early = _interrupted(stop_reason, epochs_done, last_checkpoint, run_dir)
                 interrupted = True
                 break
-    except KeyboardInterrupt:  # Ctrl-C (or a second SIGTERM): keep what is written
-        early = _interrupted("KeyboardInterrupt", epochs_done, last_checkpoint, run_dir)
+    except KeyboardInterrupt as e:  # Ctrl-C (or a second SIGTERM): keep what is written
+        early = _interrupted(str(e) or "KeyboardInterrupt", epochs_done, last_checkpoint,
+                             run_dir)
         interrupted = True
     if bar is not None:
         bar.close()

@@ -108,7 +108,7 @@ def test_a_stop_request_checkpoints_the_running_run_and_starts_no_other(tmp_path
 
     path = sweep.run_sweep(tiny(), str(tmp_path), parse_grid(["batch_size=16,32"]), [0],
                            max_epochs=2, progress=False, stop_requested=stop_requested)
-    assert path is None and len(polls) == 1
+    assert path is None and polls  # (also polled while the epoch ran, to say it was heard)
     assert sorted(p.name for p in tmp_path.iterdir() if p.is_dir()) == ["batch_size=16"]
     info = json.load(open(tmp_path / "batch_size=16" / "run_info.json"))
     assert info["epochs_done"] == 1

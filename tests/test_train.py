@@ -509,6 +509,72 @@ def test_seeds_sharded_over_forced_host_devices_equal_unsharded(tmp_path):
     assert_same_metrics(json.loads(json.dumps(one.rows)), two, rel=1e-4, abs=1e-5)
 
 
+_STUCK_SCRIPT = r"""
+import sys
+import jax, jax.numpy as jnp
+from tests.test_train import tiny
+from beag_jax import cli, run
+
+real_make_train = run.make_train
+
+
+def stuck_from_the_second_epoch(cfg, env, make_distance_fn=None):
+    trainer = real_make_train(cfg, env, make_distance_fn)
+
+    def epoch(state):  # a loop that never ends, heavy enough for XLA not to run it inline
+        x = jax.lax.while_loop(lambda c: (state.epoch >= 1) & (c[0] >= 0),
+                               lambda c: (c[0] + 1.0, jnp.tanh(c[1] @ c[1])),
+                               (0.0, jnp.ones((128, 128))))[1]
+        state, metrics = trainer.epoch(state)
+        metrics["eval/success"] = metrics["eval/success"] + jnp.where(x[0, 0] > 2, 1.0, 0.0)
+        return state, metrics
+
+    return trainer._replace(epoch=epoch)
+
+
+run.make_train = stuck_from_the_second_epoch
+cli._train_and_report(lambda stop: run.train_run(tiny(), sys.argv[1], checkpoint_every=1,
+                                                 progress=False, stop_requested=stop))
+"""
+
+
+def test_a_second_sigterm_stops_a_stuck_epoch_and_keeps_the_first(tmp_path):
+    """An epoch that never ends (a hung planner loop, say): the first SIGTERM is heard and
+    answered while it runs, the second exits 130 at once, keeping epoch 1's row and
+    checkpoint. (Before, the second was heard but the process never exited: the interpreter's
+    exit waited for the epoch.)"""
+    out = tmp_path / "stuck"
+    proc = subprocess.Popen([sys.executable, "-c", _STUCK_SCRIPT, str(out)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            cwd=os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    try:
+        t0 = time.time()
+        while not (out / "checkpoints" / "1").exists() and time.time() - t0 < 600:
+            assert proc.poll() is None, proc.communicate()[1][-2000:]
+            time.sleep(0.2)
+        time.sleep(2.0)  # into epoch 2, which spins
+        assert proc.poll() is None
+        proc.send_signal(signal.SIGTERM)
+        time.sleep(1.0)
+        assert proc.poll() is None  # the first asks for a stop after the epoch: it goes on
+        proc.send_signal(signal.SIGTERM)
+        t_stop = time.time()
+        out_text, err = proc.communicate(timeout=60)
+        stop_s = time.time() - t_stop
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert proc.returncode == 130, err[-2000:]
+    assert stop_s < 30, stop_s
+    assert "SIGTERM: stopping after epoch 2, which is running" in out_text, out_text
+    assert f"beag plot {out}" in out_text, out_text
+    info = json.load(open(out / "run_info.json"))
+    assert info["epochs_done"] == 1 and info["stopped_early_reason"] == (
+        "interrupted (second SIGTERM) after epoch 1; checkpoint: epoch 1"), info
+    assert [json.loads(line)["epoch"] for line in open(out / "metrics.jsonl")] == [1]
+
+
 def test_bounded_replanning_serves_highest_priority_first():
     """replan_where_needed with a cap: timeouts (2) before envs at g (1), lower index first;
     unserved envs keep their flags and paths; served ones get the new path and reset timers."""
