@@ -257,6 +257,7 @@ def _sweep(argv):
 def _report(res):
     import jax
 
+    from beag_jax.logs import last_evaluated
     from beag_jax.plots import plot_run
     from beag_jax.run import config_from_dict, make_env
 
@@ -267,13 +268,19 @@ def _report(res):
     if not last:  # stopped before its first epoch ended
         print(f"no epoch finished; {res.run_dir} holds the config")
         return
-    succ = sum(r["eval/success"] for r in last) / max(len(last), 1)
+    ev = last_evaluated(res.rows)
+    if not ev:
+        succ = "no evaluation yet (eval_every)"
+    else:
+        at = "" if ev[0]["epoch"] == res.epochs_done else f" at epoch {ev[0]['epoch']}"
+        succ = (f"eval success {sum(r['eval/success'] for r in ev) / len(ev):.2f}{at} "
+                f"(mean over {len(ev)} seeds)")
     meta = json.load(open(os.path.join(res.run_dir, "config.json")))
     env = make_env(config_from_dict(meta["config"]))
     walls = env.layout.walls_array if hasattr(env, "layout") else None
     plots = plot_run(res.run_dir, walls)
     print(f"epochs {res.epochs_done}, env steps/seed {int(last[0]['train/env_steps'])}, "
-          f"eval success {succ:.2f} (mean over {len(last)} seeds), wall {res.wall_s:.0f}s")
+          f"{succ}, wall {res.wall_s:.0f}s")
     print("plots:", ", ".join(plots))
 
 

@@ -49,6 +49,11 @@ class TrainConfig:
     many (`beag train` says when it rounds)."""
     eval_episodes: int = 10
     """Deterministic evaluation episodes per epoch, planner in the loop."""
+    eval_every: int = 1
+    """Evaluate after every this many epochs, and after the last one (1 = every epoch, as the
+    paper's curves). On a GPU an AntMaze evaluation is about a fifth of an epoch (its 10
+    episodes are as many sequential env steps as a training round); the rows of epochs without
+    one carry no eval/* keys (`trainer.train`'s metrics: NaN)."""
     episode_length: int | None = None
     """T; None = the environment's own."""
     integrator: str | None = None
@@ -114,6 +119,11 @@ class TrainConfig:
     def episodes_per_epoch_run(self) -> int:
         """Training episodes an epoch really runs (see `episodes_per_epoch`)."""
         return self.rounds_per_epoch * self.num_envs
+
+    def evaluates_after(self, epoch, last_epoch):
+        """Whether epoch `epoch` (1-based; a Python int or a traced one) ends with the
+        evaluation: every `eval_every` epochs and the last (`last_epoch`)."""
+        return (epoch % self.eval_every == 0) | (epoch == last_epoch)
 
     def rounding_notes(self) -> list[str]:
         """Where whole rounds of parallel episodes change an episode count that was asked for."""
@@ -206,7 +216,8 @@ class TrainConfig:
         if self.goal_setting not in ("fixed", "random"):
             raise ValueError(f"goal_setting={self.goal_setting!r}; allowed: fixed, random")
         for name in ("num_envs", "total_env_steps", "episodes_per_epoch", "eval_episodes",
-                     "tau_t", "batch_size", "weight_refresh_steps", "max_replans_per_step"):
+                     "eval_every", "tau_t", "batch_size", "weight_refresh_steps",
+                     "max_replans_per_step"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name}={getattr(self, name)}; must be >= 1")
         if self.warmup_episodes < 1:

@@ -68,6 +68,21 @@ def _write_csv(path: str, rows: list[dict]) -> None:
     os.replace(tmp, path)
 
 
+def evaluated(rows: list[dict]) -> list[dict]:
+    """The rows of epochs that ended with the evaluation (TrainConfig.eval_every: the others
+    have no eval/* keys)."""
+    return [r for r in rows if "eval/success" in r]
+
+
+def last_evaluated(rows: list[dict]) -> list[dict]:
+    """The rows, one per seed, of the last epoch that ended with the evaluation ([] if none)."""
+    rows = evaluated(rows)
+    if not rows:
+        return []
+    last = max(r["epoch"] for r in rows)
+    return [r for r in rows if r["epoch"] == last]
+
+
 def write_rows(run_dir: str, rows: list[dict]) -> None:
     """Write metrics.jsonl and metrics.csv from rows (e.g. a merged sweep), atomically."""
     tmp = os.path.join(run_dir, "metrics.jsonl.tmp")

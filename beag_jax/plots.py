@@ -21,6 +21,7 @@ def success_curve(run_dir: str, key: str = "eval/success", out: str | None = Non
     rows = read_rows(run_dir)
     if not rows:
         raise ValueError(f"no metrics in {run_dir!r} (expected metrics.jsonl)")
+    rows = [r for r in rows if key in r]  # epochs that evaluated (TrainConfig.eval_every)
     epochs = sorted({r["epoch"] for r in rows})
     steps = np.array([np.mean([r["train/env_steps"] for r in rows if r["epoch"] == e])
                       for e in epochs])

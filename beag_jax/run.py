@@ -382,7 +382,10 @@ def _train_seeds(cfg: TrainConfig, run_dir: str, seed_list: list[int],
     keys, hp = jax.device_put((keys, hp), jax.local_devices()[0] if sharding is None else sharding)
     cache_use = compilation_cache_counter()
     init_fn = jax.jit(jax.vmap(trainer.init))
-    epoch_fn = jax.jit(jax.vmap(trainer.epoch), donate_argnums=0)
+    if cfg.eval_every == 1:
+        epoch_fn = jax.jit(jax.vmap(trainer.epoch), donate_argnums=0)
+    else:  # whether to evaluate is the host's to say, one flag for every seed
+        epoch_fn = jax.jit(jax.vmap(trainer.epoch, in_axes=(0, None)), donate_argnums=0)
     t0 = time.time()
     state = wait_for(init_fn(keys, hp))
     init_s = time.time() - t0
@@ -413,7 +416,7 @@ def _train_seeds(cfg: TrainConfig, run_dir: str, seed_list: list[int],
     compile_s, stopped, epoch_s, early, interrupted = 0.0, False, [], None, False
     epochs_done = start_epoch
     last_checkpoint = start_epoch if resume else None
-    announced = []
+    announced, last_success = [], "-"
 
     def announce_stop():
         # said while the epoch runs, which can be minutes: the stop is heard, and how to hasten it
@@ -426,8 +429,17 @@ def _train_seeds(cfg: TrainConfig, run_dir: str, seed_list: list[int],
     try:
         for ep in range(start_epoch, last):
             t_ep = time.time()
-            state, metrics = epoch_fn(state)
+            evaluate_now = cfg.evaluates_after(ep + 1, last) or (
+                # the last epoch a time budget allows (the test after the epoch, made now)
+                time_budget_s is not None and ep > start_epoch
+                and time.time() - t0 + 2 * epoch_s[-1] > time_budget_s)
+            if cfg.eval_every == 1:
+                state, metrics = epoch_fn(state)
+            else:
+                state, metrics = epoch_fn(state, jnp.asarray(evaluate_now))
             metrics = jax.device_get(wait_for(metrics, announce_stop))
+            if not evaluate_now:  # (NaN there) the row of an epoch without evaluation
+                metrics = {k: v for k, v in metrics.items() if not k.startswith("eval/")}
             dt = time.time() - t_ep
             epoch_s.append(round(dt, 3))
             if ep == start_epoch:
@@ -452,11 +464,13 @@ def _train_seeds(cfg: TrainConfig, run_dir: str, seed_list: list[int],
                                      or nonfinite or out_of_time or stop_reason):
                 checkpoint.save(mgr, epochs_done, state)
                 last_checkpoint = epochs_done
+            if evaluate_now:
+                last_success = f"{np.mean(metrics['eval/success']):.2f}"
             if bar is not None:
                 sps = trainer.steps_per_epoch * len(seed_list) / max(dt, 1e-9)
                 bar.set_postfix({"env_steps": int(np.mean(metrics["train/env_steps"])),
                                  "steps/s": f"{sps:.0f}",
-                                 "success": f"{np.mean(metrics['eval/success']):.2f}"})
+                                 "success": last_success})
                 bar.update(1)
             if on_epoch is not None:
                 on_epoch(epochs_done, rows)

@@ -29,6 +29,7 @@ import os
 import numpy as np
 
 from beag_jax.config import TrainConfig
+from beag_jax.logs import evaluated
 from beag_jax.train import TRACED_FIELDS
 
 SUCCESS_THRESHOLD = 0.9
@@ -164,7 +165,7 @@ def _epoch_clock(run_dir: str, rows: list[dict]) -> dict[int, float]:
 
 
 def _first_epoch_at(rows: list[dict], threshold: float) -> int | None:
-    for r in sorted(rows, key=lambda r: r["epoch"]):
+    for r in sorted(evaluated(rows), key=lambda r: r["epoch"]):
         if r["eval/success"] >= threshold:
             return r["epoch"]
     return None
@@ -172,7 +173,8 @@ def _first_epoch_at(rows: list[dict], threshold: float) -> int | None:
 
 def _summarise(rows: list[dict], fixed: dict, traced: list[str],
                clock: dict[int, float]) -> list[dict]:
-    last = max(r["epoch"] for r in rows)
+    # the last epoch that evaluated (every seed's, and the run's last unless it was stopped)
+    last = max(r["epoch"] for r in evaluated(rows))
     groups: dict[tuple, list[dict]] = {}
     for r in rows:
         # Metrics store every traced value as a float; 3.0 reads back as the tau_n it was.

@@ -579,11 +579,21 @@ def make_train(cfg: TrainConfig, env, make_distance_fn: MakeDistanceFn | None = 
         )
         return warmup(ts)
 
-    def epoch(ts: TrainState):
+    def skip_evaluation(ts: TrainState) -> dict:
+        return jax.tree.map(lambda x: jnp.full_like(x, jnp.nan), jax.eval_shape(evaluate, ts))
+
+    def epoch(ts: TrainState, evaluate_now: bool | jax.Array = True):
+        """One epoch: `rounds_per_epoch` rounds of training episodes, then the evaluation
+        unless `evaluate_now` is False (its metrics are then NaN). A traced `evaluate_now`
+        must be the same for every vmapped row (`in_axes=None`): a batched one would run the
+        evaluation in every row anyway (vmap turns lax.cond into a select)."""
         ts, m = jax.lax.scan(train_episode, batched_like(ts, ts.key), None,
                              length=cfg.rounds_per_epoch)
         metrics = jax.tree.map(jnp.mean, m)
-        metrics.update(evaluate(ts))
+        if isinstance(evaluate_now, bool):
+            metrics.update(evaluate(ts) if evaluate_now else skip_evaluation(ts))
+        else:
+            metrics.update(jax.lax.cond(evaluate_now, evaluate, skip_evaluation, ts))
         g = ts.graph
         metrics.update({
             "graph/nodes": g.num_nodes,
@@ -602,8 +612,12 @@ def make_train(cfg: TrainConfig, env, make_distance_fn: MakeDistanceFn | None = 
 
     def train(key, hparams: HParams | None = None):
         ts = init(key, hparams)
-        return jax.lax.scan(lambda s, _: epoch(s), batched_like(ts, ts.key), None,
-                            length=num_epochs)
+        if cfg.eval_every == 1:
+            return jax.lax.scan(lambda s, _: epoch(s), batched_like(ts, ts.key), None,
+                                length=num_epochs)
+        # (the epoch index is the scan's, not vmapped: the skipped evaluations are not run)
+        return jax.lax.scan(lambda s, i: epoch(s, cfg.evaluates_after(i + 1, num_epochs)),
+                            batched_like(ts, ts.key), jnp.arange(num_epochs))
 
     return Trainer(init, epoch, train, evaluate, num_epochs, cfg.steps_per_epoch(env),
                    cfg.warmup_steps(env), evaluate_goals)

@@ -19,14 +19,14 @@ from typing import NamedTuple
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-from beag_jax.logs import epoch_clock, read_rows  # noqa: E402
+from beag_jax.logs import epoch_clock, evaluated, last_evaluated, read_rows  # noqa: E402
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
 def first_epoch(rows, seed, thr=0.9, key="eval/success") -> int | None:
     """The first epoch where `seed` reached `thr`, or None."""
-    hit = [r["epoch"] for r in rows if r["seed"] == seed and r[key] >= thr]
+    hit = [r["epoch"] for r in rows if r["seed"] == seed and r.get(key, -1.0) >= thr]
     return min(hit) if hit else None
 
 
@@ -85,9 +85,12 @@ def summarize(run_dir: str) -> str:
     cfg = meta["config"]
     last_epoch = max(r["epoch"] for r in rows)
     last = [r for r in rows if r["epoch"] == last_epoch]
-    best = {s: max(r["eval/success"] for r in rows if r["seed"] == s) for s in meta["seeds"]}
-    succ = np.array([r["eval/success"] for r in last])
-    strict = np.array([r["eval/success_strict"] for r in last])
+    final = last_evaluated(rows)  # (the last epoch's, unless eval_every skipped it)
+    final_at = "" if final[0]["epoch"] == last_epoch else f" at epoch {final[0]['epoch']}"
+    best = {s: max(r["eval/success"] for r in evaluated(rows) if r["seed"] == s)
+            for s in meta["seeds"]}
+    succ = np.array([r["eval/success"] for r in final])
+    strict = np.array([r["eval/success_strict"] for r in final])
     steps = int(np.mean([r["train/env_steps"] for r in last]))
     to09 = [steps_to(rows, s) for s in meta["seeds"]]
     name = os.path.basename(run_dir)
@@ -116,7 +119,8 @@ def summarize(run_dir: str) -> str:
         # (runs from before sample_running existed sampled finished episodes only)
         + ("finished and running episodes sampled" if cfg["buffer"].get("sample_running")
            else "finished episodes sampled"),
-        f"- final evaluation success (final distance <= env rule): {succ.mean():.2f} +- "
+        f"- final evaluation success{final_at} (final distance <= env rule): "
+        f"{succ.mean():.2f} +- "
         f"{succ.std():.2f}; strict (within delta_r): {strict.mean():.2f}; best per seed: "
         + ", ".join(f"{best[s]:.1f}" for s in meta["seeds"]),
         "- env steps to 0.9 success per seed: "

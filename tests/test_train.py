@@ -325,6 +325,25 @@ def test_resume_gives_the_same_metrics_as_an_uninterrupted_run(tmp_path, monkeyp
     assert len(list((d / "graphs").glob("epoch_*.npz"))) == full.epochs_done + 1
 
 
+def test_evaluating_every_third_epoch_leaves_training_as_it_was(tmp_path):
+    """eval_every=3 over 4 epochs evaluates after epochs 3 and 4 (the last): the rows of 1 and
+    2 have no eval/* keys, and every other number is the every-epoch run's (the evaluation
+    never touches the training state). The jitted `train` says the same with NaN."""
+    every = train_run(tiny(), str(tmp_path / "every"), seeds=[0], progress=False)
+    third = train_run(tiny(eval_every=3), str(tmp_path / "third"), seeds=[0], progress=False)
+    assert len(third.rows) == 4
+    assert ["eval/success" in r for r in third.rows] == [False, False, True, True]
+    assert_same_metrics(third.rows, every.rows)
+    assert all("eval/success" in r for r in every.rows)
+    cfg = tiny(eval_every=3)
+    _, metrics = jax.jit(make_train(cfg, _env(cfg)).train)(seed_keys(0, [0])[0])
+    success = np.asarray(metrics["eval/success"])
+    assert np.isnan(success[:2]).all() and success[2:].tolist() == pytest.approx(
+        [r["eval/success"] for r in third.rows[2:]])
+    with pytest.raises(ValueError, match="eval_every=0"):
+        make_train(tiny(eval_every=0), _env(cfg))
+
+
 _KILL_SCRIPT = r"""
 import sys, jax.numpy as jnp, numpy as np
 from beag_jax import checkpoint
