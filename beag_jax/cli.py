@@ -164,10 +164,10 @@ def _train_and_report(run):
         except ValueError as e:
             raise SystemExit(f"error: {e}") from None
         except KeyboardInterrupt:  # before the first epoch (in the warm-up): nothing to keep
-            stop.exit_now("interrupted before the first epoch ended")
+            stop.exit_now("stopping: interrupted before the first epoch ended")
     if stop.hard:
         # no report: its plots would queue jax work behind the epoch that runs on
-        stop.exit_now(f"plot what was kept with `beag plot {res.run_dir}`")
+        stop.exit_now(f"plots of what was kept: `beag plot {res.run_dir}`")
     _report(res)
     if res.interrupted:
         raise SystemExit(130)
@@ -182,11 +182,11 @@ class _Stop:
     def requested(self):
         return self.received[0] if self.received else None
 
-    def exit_now(self, why=None):
+    def exit_now(self, message=None):
         """Exit 130 at once. After a hard stop the epoch in flight runs on (a compiled program
         cannot be cancelled) and a normal exit would wait for it, however long it takes."""
-        if why:
-            print(f"stopping: {why}")
+        if message:
+            print(message)
         sys.stdout.flush()
         sys.stderr.flush()
         os._exit(130)
@@ -242,7 +242,7 @@ def _sweep(argv):
         except ValueError as e:
             raise SystemExit(f"error: {e}") from None
         except KeyboardInterrupt:
-            stop.exit_now("interrupted before the run's first epoch ended")
+            stop.exit_now("stopping: interrupted before the run's first epoch ended")
     if path is None:
         print(f"sweep stopped before its end; resume the stopped run with `beag train --resume "
               f"{args.out}/NAME` (the runs not started have no directory)")

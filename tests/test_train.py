@@ -587,7 +587,7 @@ def test_a_second_sigterm_stops_a_stuck_epoch_and_keeps_the_first(tmp_path):
     assert proc.returncode == 130, err[-2000:]
     assert stop_s < 30, stop_s
     assert "SIGTERM: stopping after epoch 2, which is running" in out_text, out_text
-    assert f"beag plot {out}" in out_text, out_text
+    assert f"`beag plot {out}`" in out_text, out_text
     info = json.load(open(out / "run_info.json"))
     assert info["epochs_done"] == 1 and info["stopped_early_reason"] == (
         "interrupted (second SIGTERM) after epoch 1; checkpoint: epoch 1"), info
