@@ -173,8 +173,9 @@ def _first_epoch_at(rows: list[dict], threshold: float) -> int | None:
 
 def _summarise(rows: list[dict], fixed: dict, traced: list[str],
                clock: dict[int, float]) -> list[dict]:
-    # the last epoch that evaluated (every seed's, and the run's last unless it was stopped)
-    last = max(r["epoch"] for r in evaluated(rows))
+    # The last epoch that evaluated (the run's last unless it was stopped); with none (a run
+    # stopped before its first evaluation, eval_every > 1) the last epoch, its success NaN.
+    last = max(r["epoch"] for r in (evaluated(rows) or rows))
     groups: dict[tuple, list[dict]] = {}
     for r in rows:
         # Metrics store every traced value as a float; 3.0 reads back as the tau_n it was.
@@ -183,7 +184,7 @@ def _summarise(rows: list[dict], fixed: dict, traced: list[str],
     out = []
     for key, rs in groups.items():
         final = [r for r in rs if r["epoch"] == last]
-        succ = np.array([r["eval/success"] for r in final])
+        succ = np.array([r.get("eval/success", np.nan) for r in final])
         steps_of = {r["epoch"]: r["train/env_steps"] for r in rs}
         hit = [e for e in (_first_epoch_at([r for r in rs if r["seed"] == s], SUCCESS_THRESHOLD)
                            for s in sorted({r["seed"] for r in rs})) if e is not None]

@@ -73,6 +73,16 @@ def test_summary_reports_steps_and_wall_clock_to_threshold():
     np.testing.assert_allclose(by[3]["eval_success_mean"], (1.0 + 0.95 + 0.1) / 3)
     assert by[5]["seeds_reaching"] == 0 and by[5]["env_steps_to_threshold_median"] == ""
     assert by[3]["num_envs"] == 4
+    # eval_every = 2, stopped after epoch 3: the summary is epoch 2's, the last evaluated, and
+    # epoch 3's row (no eval/* keys) counts for nothing; with no evaluation at all, NaN.
+    skipped = [x if x["epoch"] == 2 else {k: v for k, v in x.items() if k != "eval/success"}
+               for x in rows if x["hp/tau_n"] == 3]
+    (one,) = sweep._summarise(skipped, {}, ["tau_n"], clock)
+    assert one["epoch"] == 2 and one["seeds_reaching"] == 1
+    np.testing.assert_allclose(one["eval_success_mean"], (0.9 + 0.8 + 0.0) / 3)
+    (none,) = sweep._summarise([x for x in skipped if x["epoch"] != 2], {}, ["tau_n"], clock)
+    assert none["epoch"] == 3 and np.isnan(none["eval_success_mean"])
+    assert none["seeds_reaching"] == 0
 
 
 def test_run_sweep_writes_one_run_per_static_value_and_a_summary(tmp_path):
