@@ -156,15 +156,22 @@ def _train(argv):
                                                  stop_requested=stop, **_run_kw(args)))
 
 
-def _train_and_report(run):
-    """Train (a bad value: a one-line error), report, and exit 130 if it was interrupted."""
+def _run_stoppable(run, before_first_epoch: str):
+    """(run(stop_requested), what the signals did) under `_stop_on_signals`: a bad value exits
+    with a one-line error, an interrupt that comes before train_run's epoch loop (in the
+    warm-up) exits at once, saying `before_first_epoch`."""
     with _stop_on_signals() as stop:
         try:
-            res = run(stop.requested)
+            return run(stop.requested), stop
         except ValueError as e:
             raise SystemExit(f"error: {e}") from None
-        except KeyboardInterrupt:  # before the first epoch (in the warm-up): nothing to keep
-            stop.exit_now("stopping: interrupted before the first epoch ended")
+        except KeyboardInterrupt:  # nothing to keep
+            stop.exit_now(f"stopping: interrupted before {before_first_epoch} ended")
+
+
+def _train_and_report(run):
+    """Train (a bad value: a one-line error), report, and exit 130 if it was interrupted."""
+    res, stop = _run_stoppable(run, "the first epoch")
     if stop.hard:
         # no report: its plots would queue jax work behind the epoch that runs on
         stop.exit_now(f"plots of what was kept: `beag plot {res.run_dir}`")
@@ -234,15 +241,11 @@ def _sweep(argv):
     args, resume = _prelude(argv, SweepArgs, "beag sweep")
     if resume:
         raise SystemExit("beag sweep: resume each run with `beag train --resume OUT/NAME`")
-    with _stop_on_signals() as stop:
-        try:
-            path = run_sweep(args.config, args.out, parse_grid(list(args.grid)),
-                             list(range(args.seeds)), progress=True,
-                             stop_requested=stop.requested, **_run_kw(args))
-        except ValueError as e:
-            raise SystemExit(f"error: {e}") from None
-        except KeyboardInterrupt:
-            stop.exit_now("stopping: interrupted before the run's first epoch ended")
+    path, stop = _run_stoppable(
+        lambda stop_requested: run_sweep(args.config, args.out, parse_grid(list(args.grid)),
+                                         list(range(args.seeds)), progress=True,
+                                         stop_requested=stop_requested, **_run_kw(args)),
+        "the run's first epoch")
     if path is None:
         print(f"sweep stopped before its end; resume the stopped run with `beag train --resume "
               f"{args.out}/NAME` (the runs not started have no directory)")

@@ -382,10 +382,14 @@ def _train_seeds(cfg: TrainConfig, run_dir: str, seed_list: list[int],
     keys, hp = jax.device_put((keys, hp), jax.local_devices()[0] if sharding is None else sharding)
     cache_use = compilation_cache_counter()
     init_fn = jax.jit(jax.vmap(trainer.init))
-    if cfg.eval_every == 1:
-        epoch_fn = jax.jit(jax.vmap(trainer.epoch), donate_argnums=0)
-    else:  # whether to evaluate is the host's to say, one flag for every seed
-        epoch_fn = jax.jit(jax.vmap(trainer.epoch, in_axes=(0, None)), donate_argnums=0)
+    # With eval_every 1 the program takes no flag (every epoch evaluates); otherwise whether to
+    # evaluate is the host's to say, one unbatched flag for every seed.
+    flagged = cfg.eval_every > 1
+    epoch_jit = jax.jit(jax.vmap(trainer.epoch, in_axes=(0, None) if flagged else 0),
+                        donate_argnums=0)
+
+    def epoch_fn(state, evaluate_now: bool):
+        return epoch_jit(state, jnp.asarray(evaluate_now)) if flagged else epoch_jit(state)
     t0 = time.time()
     state = wait_for(init_fn(keys, hp))
     init_s = time.time() - t0
@@ -418,6 +422,9 @@ def _train_seeds(cfg: TrainConfig, run_dir: str, seed_list: list[int],
     last_checkpoint = start_epoch if resume else None
     announced, last_success = [], "-"
 
+    def would_overrun(more_s: float) -> bool:
+        return time_budget_s is not None and time.time() - t0 + more_s > time_budget_s
+
     def announce_stop():
         # said while the epoch runs, which can be minutes: the stop is heard, and how to hasten it
         if stop_requested is None or announced or not stop_requested():
@@ -429,14 +436,10 @@ def _train_seeds(cfg: TrainConfig, run_dir: str, seed_list: list[int],
     try:
         for ep in range(start_epoch, last):
             t_ep = time.time()
+            # also the last epoch the time budget allows: its test after the epoch, made now
             evaluate_now = cfg.evaluates_after(ep + 1, last) or (
-                # the last epoch a time budget allows (the test after the epoch, made now)
-                time_budget_s is not None and ep > start_epoch
-                and time.time() - t0 + 2 * epoch_s[-1] > time_budget_s)
-            if cfg.eval_every == 1:
-                state, metrics = epoch_fn(state)
-            else:
-                state, metrics = epoch_fn(state, jnp.asarray(evaluate_now))
+                ep > start_epoch and would_overrun(2 * epoch_s[-1]))
+            state, metrics = epoch_fn(state, evaluate_now)
             metrics = jax.device_get(wait_for(metrics, announce_stop))
             if not evaluate_now:  # (NaN there) the row of an epoch without evaluation
                 metrics = {k: v for k, v in metrics.items() if not k.startswith("eval/")}
@@ -451,9 +454,7 @@ def _train_seeds(cfg: TrainConfig, run_dir: str, seed_list: list[int],
                                                  round(clock_offset + process_s, 3))
             # Stop when another epoch like this one would overrun the budget (the first epoch's
             # time is mostly compilation, so it does not predict the next one).
-            next_epoch_s = dt if ep > start_epoch else 0.0
-            out_of_time = (time_budget_s is not None
-                           and time.time() - t0 + next_epoch_s > time_budget_s)
+            out_of_time = would_overrun(dt if ep > start_epoch else 0.0)
             rows = writer.write_epoch(ep + 1, metrics, seed_list)
             epochs_done = ep + 1
             if graph_every and (epochs_done % graph_every == 0 or epochs_done == last):
