@@ -3,7 +3,9 @@
 # AntMaze-U headline run, paper preset, 5 seeds x 128 envs at 0.5 updates per env step and
 # 128 episodes per epoch (the settings of results/antmaze_u, which was rising at 384K steps
 # when its budget ran out), to the released 1.02M env steps per seed. Each call stops before
-# an epoch that would overrun BUDGET_S (default 480 s). Into $OUT/antmaze_u_1m.tar.gz.
+# an epoch that would overrun BUDGET_S (default 480 s). Evaluates every second epoch and the
+# last one a call allows (an evaluation was about a fifth of an epoch on the H200, share_eval
+# 0.207), so the 12 epochs need about 50 s less. Into $OUT/antmaze_u_1m.tar.gz.
 bash experiments/gpu_train_resumable.sh antmaze_u_1m antmaze-u "${BUDGET_S:-480}" \
   --seeds 5 --config.num-envs 128 --config.updates-per-env-step 0.5 \
-  --config.episodes-per-epoch 128
+  --config.episodes-per-epoch 128 --config.eval-every 2
