@@ -310,12 +310,17 @@ def _eval(argv):
     p = argparse.ArgumentParser(
         prog="beag eval",
         description="Evaluate a run's last checkpoint: the in-loop evaluation again "
-                    "(eval_episodes toward the fixed goal), or with --coverage success per "
-                    "tile of the maze (paper Figure 6) into RUN_DIR/coverage.{json,png}.")
+                    "(eval_episodes toward the fixed goal); with --coverage success per "
+                    "tile of the maze (paper Figure 6) into RUN_DIR/coverage.{json,png}; with "
+                    "--trajectories those evaluation episodes' paths into "
+                    "RUN_DIR/trajectories.{npz,png}.")
     p.add_argument("run_dir")
     p.add_argument("--coverage", action="store_true",
                    help="map success over the maze: goals sampled in every tile of the free "
                         "goal space, one episode each from the start (2-D goal spaces)")
+    p.add_argument("--trajectories", action="store_true",
+                   help="record the evaluation episodes: phi(s) every step and the waypoints "
+                        "chased, drawn over each seed's graph")
     p.add_argument("--tile", type=float, default=None,
                    help="tile side for --coverage (default: the grid's delta0)")
     p.add_argument("--goals-per-tile", type=int, default=None,
@@ -324,12 +329,15 @@ def _eval(argv):
     if not a.coverage and (a.tile is not None or a.goals_per_tile is not None):
         p.error("--tile and --goals-per-tile go with --coverage")
     _check_run_dir(p, a.run_dir)
-    from beag_jax.evaluate import coverage_run, evaluate_run
+    from beag_jax.evaluate import coverage_run, evaluate_run, trajectories_run
 
     try:
-        if a.coverage:
-            per_tile = 10 if a.goals_per_tile is None else a.goals_per_tile
-            print("\n".join(coverage_run(a.run_dir, a.tile, per_tile)))
+        if a.coverage or a.trajectories:
+            if a.coverage:
+                per_tile = 10 if a.goals_per_tile is None else a.goals_per_tile
+                print("\n".join(coverage_run(a.run_dir, a.tile, per_tile)))
+            if a.trajectories:
+                print("\n".join(trajectories_run(a.run_dir)))
             return
         results = evaluate_run(a.run_dir)
     except ValueError as e:

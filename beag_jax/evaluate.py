@@ -1,26 +1,73 @@
-"""Evaluate a saved run: restore its last checkpoint and run the in-loop evaluation again."""
+"""A saved run, back in Python: restore its last checkpoint, evaluate it again, map its success
+over the maze (paper Figure 6) or record its evaluation episodes' trajectories.
+
+    run = load_run("runs/u")                       # config, env, trainer, seed-batched state
+    jax.jit(jax.vmap(run.trainer.evaluate))(run.state)
+"""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 
 from beag_jax import checkpoint
-from beag_jax.run import check_distance_fn, config_from_dict, make_env, seed_keys
-from beag_jax.train import make_train
+from beag_jax.config import TrainConfig
+from beag_jax.run import check_distance_fn, config_from_dict, graph_snapshot, make_env, seed_keys
+from beag_jax.train import Trainer, TrainState, make_train
+
+
+@dataclasses.dataclass(frozen=True)
+class SavedRun:
+    """A run directory's last checkpoint: every seed's training state (leading axis = seeds,
+    in the order of `seeds`) with the config, env and trainer that made it."""
+
+    config: TrainConfig
+    env: object
+    trainer: Trainer
+    state: TrainState
+    seeds: list[int]
+
+    @property
+    def epoch(self) -> int:
+        return int(self.state.epoch[0])
+
+    @property
+    def env_steps(self) -> int:
+        """Env steps per seed, warm-up included."""
+        return int(self.state.env_steps[0])
+
+
+def load_run(run_dir: str, make_distance_fn=None) -> SavedRun:
+    """The last checkpoint of `run_dir` (`beag train --out`, `train_run`, or a multi-process
+    sweep's directory, its processes' seeds joined). A run trained with a swapped distance
+    (`make_train`'s `make_distance_fn`) needs it again."""
+    if not os.path.exists(os.path.join(run_dir, "config.json")):
+        raise ValueError(f"run_dir={run_dir!r}: no config.json there (not a run directory)")
+    check_distance_fn(run_dir, make_distance_fn, "load")
+    cfg = config_from_dict(json.load(open(os.path.join(run_dir, "config.json")))["config"])
+    env = make_env(cfg)
+    trainer = make_train(cfg, env, make_distance_fn)
+    states, seeds = [], []
+    for d in _process_dirs(run_dir):
+        meta = json.load(open(os.path.join(d, "config.json")))
+        states.append(_restore(d, trainer, meta))
+        seeds += meta["seeds"]
+    state = states[0] if len(states) == 1 else jax.tree.map(
+        lambda *xs: jnp.concatenate(xs), *states)
+    return SavedRun(cfg, env, trainer, state, seeds)
 
 
 def evaluate_run(run_dir: str, make_distance_fn=None) -> dict[int, dict[str, float]]:
-    """{seed: metrics}; a multi-process sweep's directory is evaluated process by process.
-    A run trained with a swapped distance (`make_train`'s `make_distance_fn`) needs it again."""
-    check_distance_fn(run_dir, make_distance_fn, "evaluate")
-    out = {}
-    for d in _process_dirs(run_dir):
-        out.update(_evaluate_one(d, make_distance_fn))
-    return out
+    """{seed: metrics} of the in-loop evaluation run again on the last checkpoint."""
+    run = load_run(run_dir, make_distance_fn)
+    metrics = jax.device_get(jax.jit(jax.vmap(run.trainer.evaluate))(run.state))
+    return {seed: {k: float(v[i]) for k, v in metrics.items()}
+            for i, seed in enumerate(run.seeds)}
 
 
 def coverage_run(run_dir: str, tile: float | None = None, goals_per_tile: int = 10,
@@ -31,21 +78,37 @@ def coverage_run(run_dir: str, tile: float | None = None, goals_per_tile: int = 
     from beag_jax import coverage as C
 
     check_distance_fn(run_dir, make_distance_fn, "map")
-    meta = json.load(open(os.path.join(run_dir, "config.json")))
-    cfg = config_from_dict(meta["config"])
-    env = make_env(cfg)
+    cfg = config_from_dict(json.load(open(os.path.join(run_dir, "config.json")))["config"])
     tile = cfg.graph.delta0 if tile is None else float(tile)
-    tiles = C.make_tiles(env, tile, goals_per_tile, seed)  # refuses bad input first
-    trainer = make_train(cfg, env, make_distance_fn)
-    seeds, results, epoch, steps = [], [], None, None
-    for d in _process_dirs(run_dir):
-        m = json.load(open(os.path.join(d, "config.json")))
-        state = _restore(d, trainer, m)
-        results.append(C.coverage(trainer, state, tiles))
-        seeds += m["seeds"]
-        epoch, steps = int(state.epoch[0]), int(state.env_steps[0])
-    result = {k: np.concatenate([r[k] for r in results]) for k in results[0]}
-    return C.write_coverage(run_dir, env, tiles, result, seeds, epoch, steps, tile)
+    tiles = C.make_tiles(make_env(cfg), tile, goals_per_tile, seed)  # refuses bad input first
+    run = load_run(run_dir, make_distance_fn)
+    result = C.coverage(run.trainer, run.state, tiles)
+    return C.write_coverage(run_dir, run.env, tiles, result, run.seeds, run.epoch,
+                            run.env_steps, tile)
+
+
+def trajectories_run(run_dir: str, make_distance_fn=None) -> list[str]:
+    """The in-loop evaluation's episodes on the last checkpoint, recorded: phi(s) at every
+    step and the waypoint each step chased, per seed and episode, with each seed's graph.
+    Writes trajectories.npz and trajectories.png into `run_dir` and returns their paths."""
+    run = load_run(run_dir, make_distance_fn)
+
+    def episodes(ts):
+        goals = run.trainer.evaluation_goals(ts)
+        return {**run.trainer.evaluate_goals(ts, goals, trajectory=True), "goal": goals}
+
+    out = jax.device_get(jax.jit(jax.vmap(episodes))(run.state))
+    graphs = [graph_snapshot(run.state, i) for i in range(len(run.seeds))]
+    path = os.path.join(run_dir, "trajectories.npz")
+    np.savez_compressed(
+        path, seeds=np.asarray(run.seeds), epoch=run.epoch, env_steps=run.env_steps,
+        env=run.env.name, success_threshold=run.env.eval_success_threshold,
+        **{k: out[k] for k in ("trajectory", "target", "goal", "success", "final_dist")},
+        **{f"graph_{k}": np.stack([g[k] for g in graphs]) for k in graphs[0]})
+    from beag_jax.plots import trajectories_figure
+
+    layout = getattr(run.env, "layout", None)
+    return [path, trajectories_figure(run_dir, getattr(layout, "walls_array", None))]
 
 
 def _process_dirs(run_dir: str) -> list[str]:
@@ -70,13 +133,3 @@ def _restore(run_dir: str, trainer, meta: dict):
     if state is None:
         raise ValueError(f"no checkpoint in {run_dir}/checkpoints")
     return state
-
-
-def _evaluate_one(run_dir: str, make_distance_fn=None) -> dict[int, dict[str, float]]:
-    meta = json.load(open(os.path.join(run_dir, "config.json")))
-    cfg = config_from_dict(meta["config"])
-    trainer = make_train(cfg, make_env(cfg), make_distance_fn)
-    state = _restore(run_dir, trainer, meta)
-    metrics = jax.device_get(jax.jit(jax.vmap(trainer.evaluate))(state))
-    return {seed: {k: float(v[i]) for k, v in metrics.items()}
-            for i, seed in enumerate(meta["seeds"])}

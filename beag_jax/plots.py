@@ -1,5 +1,6 @@
 """Plots of a run directory: success curves, the grid over the maze (paper Figures 2, 7),
-where subgoal attempts went (Figure 1) and success per region (Figure 6, `beag_jax.coverage`)."""
+where subgoal attempts went (Figure 1), success per region (Figure 6, `beag_jax.coverage`) and
+the evaluation episodes' paths (`beag eval --trajectories`)."""
 
 from __future__ import annotations
 
@@ -163,8 +164,55 @@ def coverage_figure(run_dir: str, walls: np.ndarray | None = None,
     return out
 
 
+def trajectories_figure(run_dir: str, walls: np.ndarray | None = None, max_seeds: int = 4,
+                        out: str | None = None) -> str | None:
+    """The evaluation episodes of RUN_DIR/trajectories.npz (`beag eval --trajectories`), one
+    panel per seed (the first `max_seeds`): that seed's graph, each episode's path of phi(s)
+    (green: a success by the env's rule, red: not), the waypoints it chased, the goal with
+    its success radius. None when there is no trajectories.npz."""
+    path = os.path.join(run_dir, "trajectories.npz")
+    if not os.path.exists(path):
+        return None
+    rec = dict(np.load(path))
+    seeds = rec["seeds"][:max_seeds]
+    fig, axes = plt.subplots(1, len(seeds), figsize=(3.6 * len(seeds), 3.8), squeeze=False)
+    for i, (ax, seed) in enumerate(zip(axes[0], seeds, strict=True)):
+        snap = {k[len("graph_"):]: v[i] for k, v in rec.items() if k.startswith("graph_")}
+        draw_graph(ax, snap, walls)
+        for e in range(rec["trajectory"].shape[2]):
+            ok = bool(rec["success"][i, e])
+            path_e = _plane(rec["trajectory"][i, :, e])
+            ax.plot(*path_e.T, color="tab:green" if ok else "tab:red", lw=1, alpha=0.8, zorder=5)
+            chased = np.unique(_plane(rec["target"][i, :, e]), axis=0)
+            ax.scatter(*chased.T, s=14, facecolors="none", edgecolors="k", lw=0.6, zorder=6)
+        goal = _plane(rec["goal"][i])
+        ax.scatter(*goal.T, marker="*", c="gold", edgecolors="k", s=120, zorder=7)
+        for g in np.unique(goal, axis=0):
+            ax.add_patch(mpatches.Circle(g, float(rec["success_threshold"]), fill=False,
+                                         ls="--", color="k", lw=0.7, zorder=7))
+        ax.scatter(*_plane(rec["trajectory"][i, 0]).T, marker="o", c="w", edgecolors="k",
+                   s=30, zorder=7)
+        ax.set_title(f"seed {int(seed)}: {int(rec['success'][i].sum())} of "
+                     f"{rec['success'].shape[1]} episodes succeed\nepoch {int(rec['epoch'])}, "
+                     f"{int(rec['env_steps']):,} env steps", fontsize=8)
+    handles = [plt.Line2D([], [], color="tab:green", label="success"),
+               plt.Line2D([], [], color="tab:red", label="failure"),
+               plt.Line2D([], [], ls="none", marker="o", mfc="none", mec="k", ms=4,
+                          label="waypoint"),
+               plt.Line2D([], [], ls="none", marker="o", mfc="w", mec="k", label="start"),
+               plt.Line2D([], [], ls="none", marker="*", mfc="gold", mec="k", ms=10,
+                          label="goal")]
+    axes[0, 0].legend(handles=handles, fontsize=7, loc="upper right")
+    fig.tight_layout()
+    out = out or os.path.join(run_dir, "trajectories.png")
+    fig.savefig(out, dpi=120)
+    plt.close(fig)
+    return out
+
+
 def plot_run(run_dir: str, walls: np.ndarray | None = None) -> list[str]:
     outs = [success_curve(run_dir)]
     outs += [p for p in (graph_figure(run_dir, walls), attempts_figure(run_dir, walls),
-                         coverage_figure(run_dir, walls)) if p]
+                         coverage_figure(run_dir, walls), trajectories_figure(run_dir, walls))
+             if p]
     return outs

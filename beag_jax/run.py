@@ -88,16 +88,20 @@ def code_version() -> str:
         return "unknown"
 
 
-def save_graph_snapshot(run_dir: str, state: TrainState, epoch: int, seed_index: int = 0):
+def graph_snapshot(state: TrainState, seed_index: int = 0) -> dict[str, np.ndarray]:
+    """One seed's grid graph as numpy arrays (what `plots.draw_graph` draws)."""
     g = jax.tree.map(lambda x: np.asarray(x[seed_index]), state.graph)
+    return dict(pos=g.pos, neighbors=g.neighbors, cut=g.cut, successes=g.successes,
+                attempts=g.attempts, interval=g.interval, num_nodes=g.num_nodes,
+                visits=np.asarray(state.visits[seed_index]),
+                epoch=int(np.asarray(state.epoch[seed_index])),
+                env_steps=int(np.asarray(state.env_steps[seed_index])))
+
+
+def save_graph_snapshot(run_dir: str, state: TrainState, epoch: int, seed_index: int = 0):
     os.makedirs(os.path.join(run_dir, "graphs"), exist_ok=True)
-    np.savez_compressed(
-        os.path.join(run_dir, "graphs", f"epoch_{epoch:04d}.npz"),
-        pos=g.pos, neighbors=g.neighbors, cut=g.cut, successes=g.successes,
-        attempts=g.attempts, interval=g.interval, num_nodes=g.num_nodes,
-        visits=np.asarray(state.visits[seed_index]), epoch=epoch,
-        env_steps=int(np.asarray(state.env_steps[seed_index])),
-    )
+    np.savez_compressed(os.path.join(run_dir, "graphs", f"epoch_{epoch:04d}.npz"),
+                        **{**graph_snapshot(state, seed_index), "epoch": epoch})
 
 
 @dataclasses.dataclass
@@ -322,8 +326,9 @@ def check_distance_fn(run_dir: str, make_distance_fn, what: str) -> None:
         recorded = json.load(f).get("make_distance_fn")
     if recorded is not None and make_distance_fn is None:
         raise ValueError(f"{run_dir!r} was trained with make_distance_fn={recorded}; {what} it "
-                         "from Python with that function (train_run / evaluate_run / coverage_run "
-                         "make_distance_fn=...): the command line cannot rebuild it")
+                         "from Python with that function (make_distance_fn=... of train_run, "
+                         "load_run, evaluate_run, coverage_run or trajectories_run): the "
+                         "command line cannot rebuild it")
 
 
 def _check_hparams(cfg: TrainConfig, hparams: dict[str, list], rows: int) -> dict[str, list]:

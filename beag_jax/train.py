@@ -103,7 +103,8 @@ class Trainer(NamedTuple):
     num_epochs: int
     steps_per_epoch: int
     warmup_steps: int
-    evaluate_goals: Callable[[TrainState, jax.Array], dict]  # (state, goals (G, K)) -> (G,)
+    evaluate_goals: Callable[..., dict]  # (state, goals (G, K), trajectory=False) -> (G, ...)
+    evaluation_goals: Callable[[TrainState], jax.Array]  # the in-loop evaluation's goals
 
 
 def _carry_obs_to(env, obs: jax.Array, u: jax.Array) -> jax.Array:
@@ -481,11 +482,13 @@ def make_train(cfg: TrainConfig, env, make_distance_fn: MakeDistanceFn | None = 
         return ts, metrics
 
     # ---- evaluation: deterministic, planner in the loop, training state untouched ----------
-    def evaluate_goals(ts: TrainState, goals: jax.Array) -> dict:
+    def evaluate_goals(ts: TrainState, goals: jax.Array, trajectory: bool = False) -> dict:
         """One deterministic episode toward each of `goals` (G, K) from the start, planner in
         the loop, on the graph and critic as they are (nothing is written back). Per episode
         (G,): the final distance to its goal, success by the env's rule and within delta_r,
-        and (G, K) where it ended. Goals are the env's to check (`env.free_space`)."""
+        and (G, K) where it ended. Goals are the env's to check (`env.free_space`).
+        With `trajectory` (a Python bool), also "trajectory" (T + 1, G, K), phi(s) from the
+        reset on, and "target" (T, G, K), the waypoint (or g) each step chased."""
         key = jax.random.fold_in(ts.key, 7)
         env_state = jax.vmap(env.reset_with_goal)(jax.random.split(key, goals.shape[0]), goals)
         find_path = make_find_path(ts)
@@ -502,22 +505,31 @@ def make_train(cfg: TrainConfig, env, make_distance_fn: MakeDistanceFn | None = 
             # As released, evaluation keeps chasing g once there (no replan on reaching it).
             tracker, _, _ = advance_tracker(ts.hparams, tracker, env_state.info["achieved_goal"],
                                             target, node, on_node, replan_on_goal=False)
-            return (env_state, tracker), None
+            seen = (env_state.info["achieved_goal"], target) if trajectory else None
+            return (env_state, tracker), seen
 
-        (env_state, _), _ = jax.lax.scan(step, batched_like((env_state, tracker), ts.key),
-                                         None, length=t_len)
+        start = env_state.info["achieved_goal"]
+        (env_state, _), seen = jax.lax.scan(step, batched_like((env_state, tracker), ts.key),
+                                            None, length=t_len)
         achieved = env_state.info["achieved_goal"]
         dist = jnp.linalg.norm(achieved - env_state.info["goal"], axis=-1)
-        return {"final_dist": dist, "success": dist <= eval_thr,
-                "success_strict": dist <= env.reward_threshold, "final_achieved": achieved}
+        out = {"final_dist": dist, "success": dist <= eval_thr,
+               "success_strict": dist <= env.reward_threshold, "final_achieved": achieved}
+        if trajectory:
+            out["trajectory"] = jnp.concatenate([start[None], seen[0]])
+            out["target"] = seen[1]
+        return out
 
-    def evaluate(ts: TrainState) -> dict:
-        """The in-loop evaluation: `eval_episodes` episodes toward the env's fixed
-        (evaluation) goal, whatever the training goal setting."""
+    def evaluation_goals(ts: TrainState) -> jax.Array:
+        """The in-loop evaluation's `eval_episodes` goals (E, K): the env's fixed (evaluation)
+        goal, whatever the training goal setting (Complex's set of 4 draws among them)."""
         num = cfg.eval_episodes
         keys = jax.random.split(jax.random.fold_in(ts.key, 7), num)
-        goals = jax.vmap(env.fixed_goal)(jax.random.split(keys[0], num))
-        per = evaluate_goals(ts, goals)
+        return jax.vmap(env.fixed_goal)(jax.random.split(keys[0], num))
+
+    def evaluate(ts: TrainState) -> dict:
+        """The in-loop evaluation: an episode toward each of `evaluation_goals(ts)`."""
+        per = evaluate_goals(ts, evaluation_goals(ts))
         return {
             "eval/success": jnp.mean(per["success"]),
             "eval/success_strict": jnp.mean(per["success_strict"]),
@@ -620,7 +632,7 @@ def make_train(cfg: TrainConfig, env, make_distance_fn: MakeDistanceFn | None = 
                             batched_like(ts, ts.key), jnp.arange(num_epochs))
 
     return Trainer(init, epoch, train, evaluate, num_epochs, cfg.steps_per_epoch(env),
-                   cfg.warmup_steps(env), evaluate_goals)
+                   cfg.warmup_steps(env), evaluate_goals, evaluation_goals)
 
 
 __all__ = ["TRACED_FIELDS", "HParams", "MakeDistanceFn", "TrainState", "Trainer", "Tracker",

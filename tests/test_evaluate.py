@@ -1,0 +1,81 @@
+"""A saved run back in Python (`load_run`) and its evaluation episodes recorded
+(`trajectories_run`, `beag eval --trajectories`), checked against the run's own rows."""
+
+import functools
+
+import jax
+import numpy as np
+import pytest
+
+from beag_jax.evaluate import load_run, trajectories_run
+from beag_jax.logs import read_rows
+from beag_jax.run import train_run
+from tests.test_train import tiny
+
+
+@pytest.fixture(scope="module")
+def saved(tmp_path_factory):
+    run_dir = str(tmp_path_factory.mktemp("evaluate") / "run")
+    train_run(tiny(), run_dir, seeds=2, max_epochs=1, progress=False)
+    return run_dir, {r["seed"]: r for r in read_rows(run_dir) if r["epoch"] == 1}
+
+
+def test_load_run_gives_back_each_seed_as_its_last_epoch_left_it(saved):
+    run_dir, rows = saved
+    run = load_run(run_dir)
+    assert run.seeds == [0, 1] and run.epoch == 1
+    assert run.env_steps == rows[0]["train/env_steps"] and run.env.name == "point-maze-u"
+    assert run.config == tiny()
+    # The evaluation is deterministic and never writes the state back, so the restored state
+    # evaluates as the epoch's own evaluation did, seed by seed.
+    again = jax.device_get(jax.jit(jax.vmap(run.trainer.evaluate))(run.state))
+    for i, seed in enumerate(run.seeds):
+        for k in ("eval/success", "eval/final_dist"):
+            np.testing.assert_allclose(again[k][i], rows[seed][k], rtol=1e-5, err_msg=k)
+    with pytest.raises(ValueError, match="run_dir='/nowhere': no config.json"):
+        load_run("/nowhere")
+
+
+def test_recorded_episodes_are_the_evaluations_and_end_where_it_measured(saved):
+    run_dir, rows = saved
+    paths = trajectories_run(run_dir)
+    assert [p.rsplit("/", 1)[-1] for p in paths] == ["trajectories.npz", "trajectories.png"]
+    rec = dict(np.load(paths[0]))
+    run = load_run(run_dir)
+    t, e = run.config.horizon(run.env), run.config.eval_episodes
+    assert rec["trajectory"].shape == (2, t + 1, e, 2) and rec["target"].shape == (2, t, e, 2)
+    # Each path ends where the evaluation measured its final distance, at its own goal ...
+    end = rec["trajectory"][:, -1]
+    np.testing.assert_allclose(rec["final_dist"], np.linalg.norm(end - rec["goal"], axis=-1),
+                               rtol=1e-5, atol=1e-5)
+    np.testing.assert_array_equal(rec["success"],
+                                  rec["final_dist"] <= run.env.eval_success_threshold)
+    # ... the episodes are the in-loop evaluation's (its success rate per seed) ...
+    for i, seed in enumerate(rec["seeds"]):
+        assert rec["success"][i].mean() == pytest.approx(rows[int(seed)]["eval/success"])
+    # ... starting at the maze's start (within the reset noise) and moving at most the point
+    # mass's speed per axis and step; every waypoint chased is a node of that seed's graph or
+    # the goal.
+    start = rec["trajectory"][:, 0]
+    assert np.abs(start - np.asarray(run.env.layout.start)).max() <= run.env.reset_noise + 1e-6
+    assert len(np.unique(start.reshape(-1, 2), axis=0)) > 1  # each episode its own reset
+    assert np.abs(np.diff(rec["trajectory"], axis=1)).max() <= run.env.speed + 1e-5
+    for i in range(2):
+        nodes = rec["graph_pos"][i, : int(rec["graph_num_nodes"][i])]
+        ok = np.concatenate([nodes, rec["goal"][i]])
+        chased = rec["target"][i].reshape(-1, 2)
+        gap = np.min(np.linalg.norm(chased[:, None] - ok[None], axis=-1), axis=1)
+        assert gap.max() < 1e-5
+    np.testing.assert_array_equal(rec["graph_pos"], np.asarray(run.state.graph.pos))
+
+
+def test_recording_leaves_the_episodes_as_they_were(saved):
+    run = load_run(saved[0])
+    goals = jax.vmap(run.trainer.evaluation_goals)(run.state)
+    plain, recorded = (jax.device_get(jax.jit(jax.vmap(functools.partial(
+        run.trainer.evaluate_goals, trajectory=rec))))(run.state, goals) for rec in (False,
+                                                                                     True))
+    assert set(recorded) - set(plain) == {"trajectory", "target"}
+    for k, v in plain.items():
+        np.testing.assert_array_equal(recorded[k], v, err_msg=k)
+    np.testing.assert_array_equal(recorded["trajectory"][:, -1], plain["final_achieved"])
