@@ -473,11 +473,15 @@ def test_cli_train_writes_config_metrics_and_plots(tmp_path, capsys, monkeypatch
     _cli_refuses(["train", "--env", "nope"], "valid names", capsys, monkeypatch)
     _cli_refuses(["train", "--config.env", "antmaze-u"], "differs from --env 'point-maze-u'",
                  capsys, monkeypatch)
-    # `beag eval --coverage` maps success per tile from the last checkpoint (Figure 6).
+    # `beag eval --coverage` maps success per tile from the last checkpoint (Figure 6), and
+    # --trajectories records the evaluation episodes (tests/test_evaluate.py checks them).
     ev = [sys.executable, "-m", "beag_jax.cli", "eval", str(out)]
-    res = subprocess.run(ev + ["--coverage", "--tile", "8", "--goals-per-tile", "2"],
-                         capture_output=True, text=True, timeout=600)
+    res = subprocess.run(ev + ["--coverage", "--tile", "8", "--goals-per-tile", "2",
+                               "--trajectories"], capture_output=True, text=True, timeout=600)
     assert res.returncode == 0, res.stderr[-2000:]
+    assert res.stdout.split() == [str(out / f) for f in (
+        "coverage.json", "coverage.png", "trajectories.npz", "trajectories.png")], res.stdout
+    assert int(np.load(out / "trajectories.npz")["epoch"]) == stopped_at
     cov = json.load(open(out / "coverage.json"))
     assert len(cov["tiles"]) == 7 and cov["tiles_skipped"] == 2 and cov["seeds"] == [0]
     # (the last checkpoint: the one the stop wrote)
