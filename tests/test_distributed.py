@@ -9,6 +9,7 @@ import subprocess
 import sys
 import time
 
+import jax
 import pytest
 
 from beag_jax import distributed
@@ -118,6 +119,17 @@ def test_two_processes_equal_one_and_resume_after_a_kill(tmp_path):
     with open(tmp_path / "two" / "run_info.json") as f:
         assert json.load(f)["num_processes"] == 2
     assert (tmp_path / "two" / "graphs").is_dir()
+    # The sweep's directory comes back in Python as one run, its processes' seeds joined in
+    # order, and evaluates as their last epoch did.
+    from beag_jax.evaluate import load_run
+
+    two = load_run(str(tmp_path / "two"))
+    assert two.seeds == [0, 1, 2] and two.epoch == 3
+    again = jax.device_get(jax.jit(jax.vmap(two.trainer.evaluate))(two.state))
+    last = [r for r in merged if r["epoch"] == 3]
+    assert [r["seed"] for r in last] == [0, 1, 2]
+    for k in ("eval/success", "eval/final_dist"):
+        assert list(again[k]) == pytest.approx([r[k] for r in last], rel=1e-4, abs=1e-5), k
 
 
 _TINY_CLI = ["--env", "point-maze-u", "--seeds", "2", "--max-epochs", "1",
