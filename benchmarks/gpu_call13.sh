@@ -11,7 +11,7 @@ BUDGET_S=${BUDGET_S:-400} bash benchmarks/gpu_call12.sh
 source benchmarks/gpu_setup.sh
 t=$(left); [ "$t" -gt 150 ] && t=150
 if [ "$t" -gt 20 ]; then
-  timeout "$t" python3 -m beag_jax.cli eval runs/antmaze_u_1m --coverage 2>&1 | grep -v -i warn | tail -3
+  timeout "$t" python3 -m beag_jax.cli eval runs/antmaze_u_1m --coverage --trajectories 2>&1 | grep -v -i warn | tail -3
   pack_run antmaze_u_1m
 fi
 t=$(left); [ "$t" -gt 55 ] && t=55; [ "$t" -gt 20 ] && env_row "$t" --envs antmaze-u --batches 4096 --plain
