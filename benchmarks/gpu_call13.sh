@@ -1,10 +1,11 @@
 #!/usr/bin/env bash
 # Device-tool call 13: gpu_call12's AntMaze-U run resumed on the warm machine for BUDGET_S
 # (default 400 s), then, in what is left of the call, the run's coverage map (`beag eval
-# --coverage`, paper Figure 6) with its evaluation episodes (`--trajectories`), the first env rows of gpu_call11 (AntMaze-U at 4096 envs with
-# and without walls, then 1/1024/16384), each kept as measured. Every piece after the run gets
-# at most what is left before CALL_S (default 580 s, under the device tool's 600 s per call),
-# so the call ends with its run packed instead of being killed mid-piece.
+# --coverage`, paper Figure 6) with its evaluation episodes (`--trajectories`), then the first
+# env rows of gpu_call11 (AntMaze-U at 4096 envs with and without walls, then 1/1024/16384),
+# each kept as measured. Every piece after the run gets at most what is left before CALL_S
+# (default 580 s, under the device tool's 600 s per call), so the call ends with its run
+# packed instead of being killed mid-piece.
 start=$SECONDS
 left() { echo $(( ${CALL_S:-580} - (SECONDS - start) )); }
 BUDGET_S=${BUDGET_S:-400} bash benchmarks/gpu_call12.sh
