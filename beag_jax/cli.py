@@ -306,6 +306,13 @@ def _plot(argv):
                                                  None))))
 
 
+def _parse_point(p: argparse.ArgumentParser, text: str) -> list[float]:
+    try:
+        return [float(x) for x in text.split(",")]
+    except ValueError:
+        p.error(f"--goal {text!r}: give the goal's coordinates separated by commas, e.g. 16,0")
+
+
 def _eval(argv):
     p = argparse.ArgumentParser(
         prog="beag eval",
@@ -321,6 +328,9 @@ def _eval(argv):
     p.add_argument("--trajectories", action="store_true",
                    help="record the evaluation episodes: phi(s) every step and the waypoints "
                         "chased, drawn over each seed's graph")
+    p.add_argument("--goal", action="append", default=None, metavar="X,Y",
+                   help="evaluate toward this goal instead of the fixed one (eval_episodes "
+                        "episodes; repeatable), alone or with --trajectories")
     p.add_argument("--tile", type=float, default=None,
                    help="tile side for --coverage (default: the grid's delta0)")
     p.add_argument("--goals-per-tile", type=int, default=None,
@@ -328,6 +338,9 @@ def _eval(argv):
     a = p.parse_args(argv)
     if not a.coverage and (a.tile is not None or a.goals_per_tile is not None):
         p.error("--tile and --goals-per-tile go with --coverage")
+    if a.coverage and a.goal:
+        p.error("--goal goes with a plain eval or --trajectories (--coverage samples its own)")
+    goals = None if a.goal is None else [_parse_point(p, g) for g in a.goal]
     _check_run_dir(p, a.run_dir)
     from beag_jax.evaluate import coverage_run, evaluate_run, trajectories_run
 
@@ -337,9 +350,9 @@ def _eval(argv):
                 per_tile = 10 if a.goals_per_tile is None else a.goals_per_tile
                 print("\n".join(coverage_run(a.run_dir, a.tile, per_tile)))
             if a.trajectories:
-                print("\n".join(trajectories_run(a.run_dir)))
+                print("\n".join(trajectories_run(a.run_dir, goals=goals)))
             return
-        results = evaluate_run(a.run_dir)
+        results = evaluate_run(a.run_dir, goals=goals)
     except ValueError as e:
         raise SystemExit(f"error: {e}") from None
     for seed, m in results.items():

@@ -42,14 +42,19 @@ class SavedRun:
         return int(self.state.env_steps[0])
 
 
+def _saved_config(run_dir: str) -> TrainConfig:
+    if not os.path.exists(os.path.join(run_dir, "config.json")):
+        raise ValueError(f"run_dir={run_dir!r}: no config.json there (not a run directory)")
+    with open(os.path.join(run_dir, "config.json")) as f:
+        return config_from_dict(json.load(f)["config"])
+
+
 def load_run(run_dir: str, make_distance_fn=None) -> SavedRun:
     """The last checkpoint of `run_dir` (`beag train --out`, `train_run`, or a multi-process
     sweep's directory, its processes' seeds joined). A run trained with a swapped distance
     (`make_train`'s `make_distance_fn`) needs it again."""
-    if not os.path.exists(os.path.join(run_dir, "config.json")):
-        raise ValueError(f"run_dir={run_dir!r}: no config.json there (not a run directory)")
+    cfg = _saved_config(run_dir)
     check_distance_fn(run_dir, make_distance_fn, "load")
-    cfg = config_from_dict(json.load(open(os.path.join(run_dir, "config.json")))["config"])
     env = make_env(cfg)
     trainer = make_train(cfg, env, make_distance_fn)
     states, seeds = [], []
@@ -62,12 +67,61 @@ def load_run(run_dir: str, make_distance_fn=None) -> SavedRun:
     return SavedRun(cfg, env, trainer, state, seeds)
 
 
-def evaluate_run(run_dir: str, make_distance_fn=None) -> dict[int, dict[str, float]]:
-    """{seed: metrics} of the in-loop evaluation run again on the last checkpoint."""
+def check_goals(env, goals) -> np.ndarray:
+    """Goals a user asked for, as (G, K) float32; refused by value when one has the wrong size,
+    lies outside the goal box or in a wall (`env.free_space`)."""
+    wants = f"{env.name} wants one {env.goal_size}-D point per goal, at least one goal"
+    try:
+        points = np.asarray(goals, np.float32)
+    except ValueError:  # ragged
+        raise ValueError(f"goals={goals!r}; {wants}") from None
+    if points.ndim != 2 or points.shape[1] != env.goal_size or not len(points):
+        raise ValueError(f"goals={goals!r}; {wants}")
+    goals = points
+    lo, hi = np.asarray(env.goal_low), np.asarray(env.goal_high)
+    free = np.asarray(env.free_space(goals))
+    for g, ok in zip(goals, free, strict=True):
+        if not (np.all(np.isfinite(g)) and np.all(g >= lo) and np.all(g <= hi)):
+            raise ValueError(f"goal {g.tolist()}: outside {env.name}'s goal box "
+                             f"[{lo.tolist()}, {hi.tolist()}]")
+        if not ok:
+            raise ValueError(f"goal {g.tolist()}: inside a wall of {env.name}")
+    return goals
+
+
+def goal_label(goal) -> str:
+    """The name of a goal in metrics: `goal(16,0)`."""
+    return "goal(" + ",".join(f"{float(x):g}" for x in goal) + ")"
+
+
+def _episode_goals(run: SavedRun, goals: np.ndarray | None):
+    """Each evaluation episode's goal for one seed's state: the in-loop evaluation's, or
+    `eval_episodes` episodes toward each of `goals`."""
+    if goals is None:
+        return run.trainer.evaluation_goals
+    per_episode = jnp.repeat(jnp.asarray(goals), run.config.eval_episodes, axis=0)
+    return lambda ts: per_episode
+
+
+def evaluate_run(run_dir: str, make_distance_fn=None,
+                 goals=None) -> dict[int, dict[str, float]]:
+    """{seed: metrics} of the in-loop evaluation run again on the last checkpoint; with
+    `goals` (G, K), `eval_episodes` episodes toward each of them instead, their metrics named
+    by goal (`goal(16,0)/success`, `/success_strict`, `/final_dist`)."""
+    if goals is None:
+        run = load_run(run_dir, make_distance_fn)
+        metrics = jax.device_get(jax.jit(jax.vmap(run.trainer.evaluate))(run.state))
+        return {seed: {k: float(v[i]) for k, v in metrics.items()}
+                for i, seed in enumerate(run.seeds)}
+    goals = check_goals(make_env(_saved_config(run_dir)), goals)  # before restoring, compiling
     run = load_run(run_dir, make_distance_fn)
-    metrics = jax.device_get(jax.jit(jax.vmap(run.trainer.evaluate))(run.state))
-    return {seed: {k: float(v[i]) for k, v in metrics.items()}
-            for i, seed in enumerate(run.seeds)}
+    episode_goals = _episode_goals(run, goals)
+    out = jax.device_get(jax.jit(jax.vmap(
+        lambda ts: run.trainer.evaluate_goals(ts, episode_goals(ts))))(run.state))
+    per_goal = {k: np.asarray(out[k], np.float64).reshape(len(run.seeds), len(goals), -1)
+                .mean(-1) for k in ("success", "success_strict", "final_dist")}
+    return {seed: {f"{goal_label(g)}/{k}": float(v[i, j]) for j, g in enumerate(goals)
+                   for k, v in per_goal.items()} for i, seed in enumerate(run.seeds)}
 
 
 def coverage_run(run_dir: str, tile: float | None = None, goals_per_tile: int = 10,
@@ -78,7 +132,7 @@ def coverage_run(run_dir: str, tile: float | None = None, goals_per_tile: int = 
     from beag_jax import coverage as C
 
     check_distance_fn(run_dir, make_distance_fn, "map")
-    cfg = config_from_dict(json.load(open(os.path.join(run_dir, "config.json")))["config"])
+    cfg = _saved_config(run_dir)
     tile = cfg.graph.delta0 if tile is None else float(tile)
     tiles = C.make_tiles(make_env(cfg), tile, goals_per_tile, seed)  # refuses bad input first
     run = load_run(run_dir, make_distance_fn)
@@ -87,14 +141,18 @@ def coverage_run(run_dir: str, tile: float | None = None, goals_per_tile: int = 
                             run.env_steps, tile)
 
 
-def trajectories_run(run_dir: str, make_distance_fn=None) -> list[str]:
-    """The in-loop evaluation's episodes on the last checkpoint, recorded: phi(s) at every
-    step and the waypoint each step chased, per seed and episode, with each seed's graph.
-    Writes trajectories.npz and trajectories.png into `run_dir` and returns their paths."""
+def trajectories_run(run_dir: str, make_distance_fn=None, goals=None) -> list[str]:
+    """The in-loop evaluation's episodes on the last checkpoint (or, with `goals` (G, K),
+    `eval_episodes` toward each), recorded: phi(s) at every step and the waypoint each step
+    chased, per seed and episode, with each seed's graph. Writes trajectories.npz and
+    trajectories.png into `run_dir` and returns their paths."""
+    if goals is not None:
+        goals = check_goals(make_env(_saved_config(run_dir)), goals)
     run = load_run(run_dir, make_distance_fn)
+    episode_goals = _episode_goals(run, goals)
 
     def episodes(ts):
-        goals = run.trainer.evaluation_goals(ts)
+        goals = episode_goals(ts)
         return {**run.trainer.evaluate_goals(ts, goals, trajectory=True), "goal": goals}
 
     out = jax.device_get(jax.jit(jax.vmap(episodes))(run.state))

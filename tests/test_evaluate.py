@@ -7,10 +7,10 @@ import jax
 import numpy as np
 import pytest
 
-from beag_jax.evaluate import load_run, trajectories_run
+from beag_jax.evaluate import check_goals, evaluate_run, load_run, trajectories_run
 from beag_jax.logs import read_rows
 from beag_jax.run import train_run
-from tests.test_train import tiny
+from tests.test_train import _cli_refuses, tiny
 
 
 @pytest.fixture(scope="module")
@@ -79,3 +79,33 @@ def test_recording_leaves_the_episodes_as_they_were(saved):
     for k, v in plain.items():
         np.testing.assert_array_equal(recorded[k], v, err_msg=k)
     np.testing.assert_array_equal(recorded["trajectory"][:, -1], plain["final_achieved"])
+
+
+def test_evaluating_toward_given_goals(saved, capsys, monkeypatch):
+    run_dir, rows = saved
+    # Toward the fixed goal alone, the episodes are the in-loop evaluation's ...
+    fixed = evaluate_run(run_dir, goals=[[0.0, 16.0]])
+    for seed, m in fixed.items():
+        assert m["goal(0,16)/success"] == pytest.approx(rows[seed]["eval/success"])
+        assert m["goal(0,16)/final_dist"] == pytest.approx(rows[seed]["eval/final_dist"],
+                                                           rel=1e-5)
+    # ... and toward several, each gets eval_episodes episodes of its own.
+    paths = trajectories_run(run_dir, goals=[[16.0, 0.0], [0.0, 16.0]])
+    rec = dict(np.load(paths[0]))
+    assert rec["goal"].shape == (2, 4, 2)
+    np.testing.assert_array_equal(rec["goal"][0], [[16, 0], [16, 0], [0, 16], [0, 16]])
+    np.testing.assert_allclose(rec["final_dist"], np.linalg.norm(
+        rec["trajectory"][:, -1] - rec["goal"], axis=-1), rtol=1e-5, atol=1e-5)
+    # Goals that cannot be evaluated are refused by value, before anything is restored.
+    env = load_run(run_dir).env
+    for goals, says in (([[4.0, 8.0]], r"goal \[4.0, 8.0\]: inside a wall of point-maze-u"),
+                        ([[30.0, 0.0]], r"goal \[30.0, 0.0\]: outside point-maze-u's goal box"),
+                        ([[1.0, 2.0, 3.0]], "wants one 2-D point per goal"),
+                        ([[1.0, 2.0], [3.0]], "wants one 2-D point per goal"),
+                        ([], "at least one goal")):
+        with pytest.raises(ValueError, match=says):
+            check_goals(env, goals)
+    _cli_refuses(["eval", run_dir, "--goal", "16,zero"], "--goal '16,zero'", capsys, monkeypatch)
+    _cli_refuses(["eval", run_dir, "--goal", "16,0", "--coverage"], "--goal goes with",
+                 capsys, monkeypatch)
+    _cli_refuses(["eval", run_dir, "--goal", "4,8"], "inside a wall", capsys, monkeypatch)
