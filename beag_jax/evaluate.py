@@ -24,7 +24,9 @@ from beag_jax.train import Trainer, TrainState, make_train
 @dataclasses.dataclass(frozen=True)
 class SavedRun:
     """A run directory's last checkpoint: every seed's training state (leading axis = seeds,
-    in the order of `seeds`) with the config, env and trainer that made it."""
+    in the order of `seeds`) with the config, env and trainer that made it. In a run of
+    `beag sweep` the rows are traced combinations x seeds; `state.hparams` says which row has
+    which tau_n, tau_t and reach radius."""
 
     config: TrainConfig
     env: object
