@@ -355,8 +355,14 @@ def _eval(argv):
         results = evaluate_run(a.run_dir, goals=goals)
     except ValueError as e:
         raise SystemExit(f"error: {e}") from None
-    for seed, m in results.items():
-        print(f"seed {seed}: " + ", ".join(f"{k} {v:.3f}" for k, v in m.items()))
+    for seed, m in results.items():  # a line per seed, and per goal with --goal
+        groups: dict[str, list[str]] = {}
+        for k, v in m.items():
+            group, name = k.split("/", 1)
+            groups.setdefault(group, []).append(f"{name} {v:.3f}")
+        for group, parts in groups.items():
+            where = "" if group == "eval" else f", {group}"
+            print(f"seed {seed}{where}: " + ", ".join(parts))
 
 
 COMPILATION_CACHE_MAX_BYTES = 4 << 30
