@@ -105,6 +105,15 @@ def test_evaluating_toward_given_goals(saved, capsys, monkeypatch):
                         ([], "at least one goal")):
         with pytest.raises(ValueError, match=says):
             check_goals(env, goals)
+    # `beag eval --goal` prints a line per seed and goal.
+    from beag_jax import cli
+
+    monkeypatch.setattr(cli, "use_compilation_cache", lambda: None)
+    capsys.readouterr()
+    cli.main(["eval", run_dir, "--goal", "0,16"])
+    lines = [ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("seed")]
+    assert [ln.split(":")[0] for ln in lines] == ["seed 0, goal(0,16)", "seed 1, goal(0,16)"]
+    assert lines[0].endswith(f"final_dist {fixed[0]['goal(0,16)/final_dist']:.3f}")
     _cli_refuses(["eval", run_dir, "--goal", "16,zero"], "--goal '16,zero'", capsys, monkeypatch)
     _cli_refuses(["eval", run_dir, "--goal", "16,0", "--coverage"], "--goal goes with",
                  capsys, monkeypatch)
