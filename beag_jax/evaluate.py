@@ -110,6 +110,7 @@ def evaluate_run(run_dir: str, make_distance_fn=None,
     """{seed: metrics} of the in-loop evaluation run again on the last checkpoint; with
     `goals` (G, K), `eval_episodes` episodes toward each of them instead, their metrics named
     by goal (`goal(16,0)/success`, `/success_strict`, `/final_dist`)."""
+    check_distance_fn(run_dir, make_distance_fn, "evaluate")
     if goals is None:
         run = load_run(run_dir, make_distance_fn)
         metrics = jax.device_get(jax.jit(jax.vmap(run.trainer.evaluate))(run.state))
@@ -148,6 +149,7 @@ def trajectories_run(run_dir: str, make_distance_fn=None, goals=None) -> list[st
     `eval_episodes` toward each), recorded: phi(s) at every step and the waypoint each step
     chased, per seed and episode, with each seed's graph. Writes trajectories.npz and
     trajectories.png into `run_dir` and returns their paths."""
+    check_distance_fn(run_dir, make_distance_fn, "record")
     if goals is not None:
         goals = check_goals(make_env(_saved_config(run_dir)), goals)
     run = load_run(run_dir, make_distance_fn)

@@ -669,7 +669,7 @@ def _constant_seven(agent_state, graph, node_obs):
 def test_a_run_with_a_swapped_distance_records_it_and_needs_it_to_resume(tmp_path):
     """train_run records the swapped distance's name; resuming or evaluating the run without
     it is refused (the CLI cannot rebuild a function), with it both work."""
-    from beag_jax.evaluate import evaluate_run
+    from beag_jax.evaluate import evaluate_run, load_run
 
     cfg, run = tiny(), str(tmp_path / "run")
     train_run(cfg, run, seeds=1, max_epochs=1, progress=False, make_distance_fn=_constant_seven)
@@ -679,10 +679,13 @@ def test_a_run_with_a_swapped_distance_records_it_and_needs_it_to_resume(tmp_pat
         train_run(cfg, run, seeds=1, resume=True, max_epochs=1, progress=False)
     with pytest.raises(ValueError, match="evaluate it from Python"):
         evaluate_run(run)
+    with pytest.raises(ValueError, match="load it from Python"):
+        load_run(run)
     res = train_run(cfg, run, seeds=1, resume=True, max_epochs=1, progress=False,
                     make_distance_fn=_constant_seven)
     assert res.epochs_done == 2
     assert set(evaluate_run(run, make_distance_fn=_constant_seven)) == {0}
+    assert load_run(run, make_distance_fn=_constant_seven).epoch == 2
 
 
 def test_skip_unless_runs_fn_only_when_some_row_needs_it():
