@@ -55,9 +55,17 @@ def load_run(run_dir: str, make_distance_fn=None) -> SavedRun:
     """The last checkpoint of `run_dir` (`beag train --out`, `train_run`, or a multi-process
     sweep's directory, its processes' seeds joined). A run trained with a swapped distance
     (`make_train`'s `make_distance_fn`) needs it again."""
-    cfg = _saved_config(run_dir)
     check_distance_fn(run_dir, make_distance_fn, "load")
-    env = make_env(cfg)
+    return _load_run(run_dir, make_distance_fn, *_saved_env(run_dir))
+
+
+def _saved_env(run_dir: str):
+    """(config, env) of a run directory: what input is checked against before restoring."""
+    cfg = _saved_config(run_dir)
+    return cfg, make_env(cfg)
+
+
+def _load_run(run_dir: str, make_distance_fn, cfg: TrainConfig, env) -> SavedRun:
     trainer = make_train(cfg, env, make_distance_fn)
     states, seeds = [], []
     for d in _process_dirs(run_dir):
@@ -112,12 +120,13 @@ def evaluate_run(run_dir: str, make_distance_fn=None,
     by goal (`goal(16,0)/success`, `/success_strict`, `/final_dist`)."""
     check_distance_fn(run_dir, make_distance_fn, "evaluate")
     if goals is None:
-        run = load_run(run_dir, make_distance_fn)
+        run = _load_run(run_dir, make_distance_fn, *_saved_env(run_dir))
         metrics = jax.device_get(jax.jit(jax.vmap(run.trainer.evaluate))(run.state))
         return {seed: {k: float(v[i]) for k, v in metrics.items()}
                 for i, seed in enumerate(run.seeds)}
-    goals = check_goals(make_env(_saved_config(run_dir)), goals)  # before restoring, compiling
-    run = load_run(run_dir, make_distance_fn)
+    cfg, env = _saved_env(run_dir)
+    goals = check_goals(env, goals)  # before restoring or compiling
+    run = _load_run(run_dir, make_distance_fn, cfg, env)
     episode_goals = _episode_goals(run, goals)
     out = jax.device_get(jax.jit(jax.vmap(
         lambda ts: run.trainer.evaluate_goals(ts, episode_goals(ts))))(run.state))
@@ -135,10 +144,10 @@ def coverage_run(run_dir: str, tile: float | None = None, goals_per_tile: int = 
     from beag_jax import coverage as C
 
     check_distance_fn(run_dir, make_distance_fn, "map")
-    cfg = _saved_config(run_dir)
+    cfg, env = _saved_env(run_dir)
     tile = cfg.graph.delta0 if tile is None else float(tile)
-    tiles = C.make_tiles(make_env(cfg), tile, goals_per_tile, seed)  # refuses bad input first
-    run = load_run(run_dir, make_distance_fn)
+    tiles = C.make_tiles(env, tile, goals_per_tile, seed)  # refuses bad input first
+    run = _load_run(run_dir, make_distance_fn, cfg, env)
     result = C.coverage(run.trainer, run.state, tiles)
     return C.write_coverage(run_dir, run.env, tiles, result, run.seeds, run.epoch,
                             run.env_steps, tile)
@@ -150,9 +159,10 @@ def trajectories_run(run_dir: str, make_distance_fn=None, goals=None) -> list[st
     chased, per seed and episode, with each seed's graph. Writes trajectories.npz and
     trajectories.png into `run_dir` and returns their paths."""
     check_distance_fn(run_dir, make_distance_fn, "record")
+    cfg, env = _saved_env(run_dir)
     if goals is not None:
-        goals = check_goals(make_env(_saved_config(run_dir)), goals)
-    run = load_run(run_dir, make_distance_fn)
+        goals = check_goals(env, goals)
+    run = _load_run(run_dir, make_distance_fn, cfg, env)
     episode_goals = _episode_goals(run, goals)
 
     def episodes(ts):
