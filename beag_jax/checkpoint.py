@@ -94,18 +94,26 @@ def save(mgr, step: int, state) -> None:
 
 def restore(mgr, template, step: int | None = None):
     """Restore into the structure of `template` (e.g. a fresh `init` output). Returns
-    (state, step) or (None, None) when there is no checkpoint."""
+    (state, step) or (None, None) when there is no checkpoint. A top-level field of `template`
+    that is None is left unread and stays None: `template.replace(buffer=None)` restores a run
+    for evaluation without reading its replay buffers (98% of an AntMaze state)."""
     step = mgr.latest_step() if step is None else step
     if step is None:
         return None, None
     saveable = _to_saveable(template)
     abstract = serialization.to_state_dict(
         jax.tree.map(ocp.utils.to_shape_dtype_struct, saveable))
+    skipped = [k for k, v in abstract.items() if v is None]
+    wanted = {k: v for k, v in abstract.items() if v is not None}
     if isinstance(mgr, LocalCheckpoints):
-        raw = mgr.restore(step, abstract)
+        raw = mgr.restore(step, wanted)  # npz members are read only when asked for
+    elif skipped:
+        raw = mgr.restore(step, args=ocp.args.PyTreeRestore(
+            wanted, restore_args=ocp.checkpoint_utils.construct_restore_args(wanted),
+            partial_restore=True))
     else:
-        raw = mgr.restore(step, args=ocp.args.StandardRestore(abstract))
-    raw = serialization.from_state_dict(saveable, raw)
+        raw = mgr.restore(step, args=ocp.args.StandardRestore(wanted))
+    raw = serialization.from_state_dict(saveable, {**raw, **dict.fromkeys(skipped)})
     state = jax.tree.map(
         lambda t, r: jax.random.wrap_key_data(r) if _is_key(t) else r, template, raw,
         is_leaf=_is_key,

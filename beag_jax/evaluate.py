@@ -31,7 +31,7 @@ class SavedRun:
     config: TrainConfig
     env: object
     trainer: Trainer
-    state: TrainState
+    state: TrainState  # state.buffer is None unless loaded with replay=True
     seeds: list[int]
 
     @property
@@ -51,12 +51,19 @@ def _saved_config(run_dir: str) -> TrainConfig:
         return config_from_dict(json.load(f)["config"])
 
 
-def load_run(run_dir: str, make_distance_fn=None) -> SavedRun:
+def load_run(run_dir: str, make_distance_fn=None, replay: bool = False) -> SavedRun:
     """The last checkpoint of `run_dir` (`beag train --out`, `train_run`, or a multi-process
     sweep's directory, its processes' seeds joined). A run trained with a swapped distance
-    (`make_train`'s `make_distance_fn`) needs it again."""
+    (`make_train`'s `make_distance_fn`) needs it again.
+
+    Evaluating, planning and reading the graph or the agent need no replay, so by default the
+    replay buffers are not read (`state.buffer` is None): they are most of a checkpoint (410
+    MB of an AntMaze seed's 418 MB at the paper preset), which a many-seed sweep would
+    otherwise hold in host memory at once. `replay=True` restores them too."""
+    if not isinstance(replay, bool):
+        raise TypeError(f"replay={replay!r}; must be True or False")
     check_distance_fn(run_dir, make_distance_fn, "load")
-    return _load_run(run_dir, make_distance_fn, *_saved_env(run_dir))
+    return _load_run(run_dir, make_distance_fn, *_saved_env(run_dir), replay=replay)
 
 
 def _saved_env(run_dir: str):
@@ -65,12 +72,13 @@ def _saved_env(run_dir: str):
     return cfg, make_env(cfg)
 
 
-def _load_run(run_dir: str, make_distance_fn, cfg: TrainConfig, env) -> SavedRun:
+def _load_run(run_dir: str, make_distance_fn, cfg: TrainConfig, env,
+              replay: bool = False) -> SavedRun:
     trainer = make_train(cfg, env, make_distance_fn)
     states, seeds = [], []
     for d in _process_dirs(run_dir):
         meta = json.load(open(os.path.join(d, "config.json")))
-        states.append(_restore(d, trainer, meta))
+        states.append(_restore(d, trainer, meta, replay))
         seeds += meta["seeds"]
     state = states[0] if len(states) == 1 else jax.tree.map(
         lambda *xs: jnp.concatenate(xs), *states)
@@ -193,9 +201,12 @@ def _process_dirs(run_dir: str) -> list[str]:
     return [process_dir(run_dir, p) for p in range(json.load(open(sweep))["num_processes"])]
 
 
-def _restore(run_dir: str, trainer, meta: dict):
-    """The seeds' training state from the last checkpoint of `run_dir`."""
+def _restore(run_dir: str, trainer, meta: dict, replay: bool):
+    """The seeds' training state from the last checkpoint of `run_dir` (without the replay
+    buffers unless `replay`)."""
     template = jax.eval_shape(jax.vmap(trainer.init), seed_keys(meta["base_seed"], meta["seeds"]))
+    if not replay:
+        template = template.replace(buffer=None)
     # (the restored state carries each row's own traced hparams)
     template = jax.tree.map(lambda s: np.zeros(s.shape, s.dtype) if not jax.dtypes.issubdtype(
         s.dtype, jax.dtypes.prng_key) else jax.random.split(jax.random.key(0), s.shape[0]),

@@ -130,6 +130,11 @@ def test_two_processes_equal_one_and_resume_after_a_kill(tmp_path):
     assert [r["seed"] for r in last] == [0, 1, 2]
     for k in ("eval/success", "eval/final_dist"):
         assert list(again[k]) == pytest.approx([r[k] for r in last], rel=1e-4, abs=1e-5), k
+    # The per-process checkpoints restore without their replay buffers too, or with them.
+    full = load_run(str(tmp_path / "two"), replay=True)
+    assert two.state.buffer is None and full.state.buffer.num_finished.shape == (3,)
+    assert (full.state.buffer.num_finished > 0).all()
+    assert (full.state.graph.pos == two.state.graph.pos).all()
 
 
 _TINY_CLI = ["--env", "point-maze-u", "--seeds", "2", "--max-epochs", "1",

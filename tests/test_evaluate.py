@@ -36,6 +36,31 @@ def test_load_run_gives_back_each_seed_as_its_last_epoch_left_it(saved):
         load_run("/nowhere")
 
 
+def test_load_run_reads_the_replay_buffers_only_when_asked(saved):
+    run_dir, _ = saved
+    run, full = load_run(run_dir), load_run(run_dir, replay=True)
+    assert run.state.buffer is None
+    # With replay: the run's buffers, 2 warm-up and 2 training episodes finished per seed
+    # (the evaluation writes none), each begun at the maze's start ...
+    buf = full.state.buffer
+    np.testing.assert_array_equal(buf.num_finished, [4, 4])
+    start = np.asarray(buf.achieved[:, :4, 0])
+    assert np.abs(start - np.asarray(run.env.layout.start)).max() <= run.env.reset_noise + 1e-6
+    assert not np.any(np.asarray(buf.achieved[:, 4:]))  # slots never written
+    # ... and everything else as without it.
+    def leaves(state):
+        return [(jax.tree_util.keystr(k), jax.random.key_data(x) if jax.dtypes.issubdtype(
+            x.dtype, jax.dtypes.prng_key) else x)
+            for k, x in jax.tree_util.tree_flatten_with_path(state)[0]]
+
+    without, rest = leaves(run.state), leaves(full.state.replace(buffer=None))
+    assert [k for k, _ in without] == [k for k, _ in rest]
+    for (k, a), (_, b) in zip(without, rest, strict=True):
+        np.testing.assert_array_equal(a, b, err_msg=k)
+    with pytest.raises(TypeError, match="replay='yes'; must be True or False"):
+        load_run(run_dir, replay="yes")
+
+
 def test_recorded_episodes_are_the_evaluations_and_end_where_it_measured(saved):
     run_dir, rows = saved
     paths = trajectories_run(run_dir)
