@@ -293,17 +293,35 @@ def _check_run_dir(p: argparse.ArgumentParser, run_dir: str) -> None:
 
 
 def _plot(argv):
-    p = argparse.ArgumentParser(prog="beag plot", description="Plot a run directory.")
-    p.add_argument("run_dir")
+    p = argparse.ArgumentParser(
+        prog="beag plot", description="Plot run directories: each one's own plots, or with "
+        "--compare one figure of all their learning curves.")
+    p.add_argument("run_dirs", nargs="+", metavar="run_dir")
+    p.add_argument("--compare", metavar="OUT.png", help="write one figure of every run's "
+                   "learning curve (mean +- std over seeds) to OUT.png instead")
+    p.add_argument("--x", choices=("env_steps", "wall_s"), default="env_steps",
+                   help="--compare's x axis: env steps per seed or wall-clock seconds")
+    p.add_argument("--key", default="eval/success",
+                   help="--compare's metric (default eval/success; e.g. eval/success_strict)")
     a = p.parse_args(argv)
-    _check_run_dir(p, a.run_dir)
-    from beag_jax.plots import plot_run
+    for d in a.run_dirs:
+        _check_run_dir(p, d)
+    if a.compare is None and (a.x != "env_steps" or a.key != "eval/success"):
+        p.error("--x and --key go with --compare")
+    from beag_jax import plots
     from beag_jax.run import config_from_dict, make_env
 
-    meta = json.load(open(os.path.join(a.run_dir, "config.json")))
-    env = make_env(config_from_dict(meta["config"]))
-    print("\n".join(plot_run(a.run_dir, getattr(getattr(env, "layout", None), "walls_array",
-                                                 None))))
+    if a.compare is not None:
+        try:
+            print(plots.compare_figure(a.run_dirs, a.compare, a.key, a.x))
+        except ValueError as err:
+            p.error(str(err))
+        return
+    for d in a.run_dirs:
+        meta = json.load(open(os.path.join(d, "config.json")))
+        env = make_env(config_from_dict(meta["config"]))
+        print("\n".join(plots.plot_run(d, getattr(getattr(env, "layout", None), "walls_array",
+                                                   None))))
 
 
 def _parse_point(p: argparse.ArgumentParser, text: str) -> list[float]:

@@ -101,6 +101,15 @@ def read_rows(run_dir: str) -> list[dict]:
         return [json.loads(line) for line in f if line.strip()]
 
 
+def read_run_info(run_dir: str) -> dict:
+    """The last finished process's run_info.json; {} if none (it was killed, or never ran)."""
+    try:
+        with open(os.path.join(run_dir, "run_info.json")) as f:
+            return json.load(f)
+    except (OSError, ValueError):
+        return {}
+
+
 def epoch_clock(rows: list[dict], run_info: dict | None = None) -> dict[int, float]:
     """Epoch -> wall-clock seconds since the run started, from the rows' `time/wall_s`
     (summed over resumed processes, see beag_jax.run.train_run); epochs without it are left

@@ -15,32 +15,97 @@ import matplotlib.patches as mpatches  # noqa: E402
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from beag_jax.logs import read_rows  # noqa: E402
+from beag_jax.logs import epoch_clock, read_rows, read_run_info  # noqa: E402
+
+X_AXES = {"env_steps": "env steps per seed",
+          "wall_s": "wall-clock s (compilation included)"}
 
 
-def success_curve(run_dir: str, key: str = "eval/success", out: str | None = None) -> str:
-    rows = read_rows(run_dir)
-    if not rows:
+def success_series(run_dir: str, key: str = "eval/success",
+                   x: str = "env_steps") -> tuple[np.ndarray, np.ndarray]:
+    """A run's learning curve: per evaluated epoch, x (its env steps per seed, or with
+    x="wall_s" the seconds since the run began, summed over resumed processes:
+    `logs.epoch_clock`) and the (epochs, seeds) values of `key`."""
+    if x not in X_AXES:
+        raise ValueError(f"x={x!r}; must be one of {sorted(X_AXES)}")
+    all_rows = read_rows(run_dir)
+    if not all_rows:
         raise ValueError(f"no metrics in {run_dir!r} (expected metrics.jsonl)")
-    rows = [r for r in rows if key in r]  # epochs that evaluated (TrainConfig.eval_every)
+    rows = [r for r in all_rows if key in r]  # epochs that evaluated (TrainConfig.eval_every)
+    if not rows:
+        have = sorted({k for r in all_rows for k in r if "/" in k})
+        raise ValueError(f"key={key!r}: not in the metrics of {run_dir!r}; they have {have}")
     epochs = sorted({r["epoch"] for r in rows})
-    steps = np.array([np.mean([r["train/env_steps"] for r in rows if r["epoch"] == e])
-                      for e in epochs])
-    vals = np.array([[r[key] for r in rows if r["epoch"] == e] for e in epochs])
+    if x == "wall_s":
+        clock = epoch_clock(all_rows, read_run_info(run_dir))
+        epochs = [e for e in epochs if e in clock]
+        if not epochs:
+            raise ValueError(f"{run_dir!r}: its rows carry no wall-clock (a resumed run from "
+                             "before time/wall_s); plot it against env steps")
+        xs = np.array([clock[e] for e in epochs])
+    else:
+        xs = np.array([np.mean([r["train/env_steps"] for r in rows if r["epoch"] == e])
+                       for e in epochs])
+    return xs, np.array([[r[key] for r in rows if r["epoch"] == e] for e in epochs])
+
+
+def _is_rate(key: str) -> bool:
+    return "success" in key
+
+
+def _curve(ax, xs, vals, label, key):
     mean, std = vals.mean(1), vals.std(1)
-    fig, ax = plt.subplots(figsize=(5, 3.5))
-    ax.plot(steps, mean, label=f"{key} (mean over {vals.shape[1]} seeds)")
-    ax.fill_between(steps, np.clip(mean - std, 0, 1), np.clip(mean + std, 0, 1), alpha=0.25)
-    ax.set_xlabel("env steps per seed")
+    (line,) = ax.plot(xs, mean, label=label)
+    lo, hi = mean - std, mean + std
+    if _is_rate(key):
+        lo, hi = np.clip(lo, 0, 1), np.clip(hi, 0, 1)
+    ax.fill_between(xs, lo, hi, alpha=0.2, color=line.get_color())
+
+
+def _finish_curves(fig, ax, key, x, out):
+    ax.set_xlabel(X_AXES[x])
     ax.set_ylabel(key)
-    ax.set_ylim(-0.05, 1.05)
+    if _is_rate(key):
+        ax.set_ylim(-0.05, 1.05)
     ax.grid(alpha=0.3)
-    ax.legend(loc="lower right", fontsize=8)
+    ax.legend(loc="best", fontsize=8)
     fig.tight_layout()
-    out = out or os.path.join(run_dir, "success.png")
     fig.savefig(out, dpi=120)
     plt.close(fig)
     return out
+
+
+def success_curve(run_dir: str, key: str = "eval/success", out: str | None = None) -> str:
+    xs, vals = success_series(run_dir, key)
+    fig, ax = plt.subplots(figsize=(5, 3.5))
+    _curve(ax, xs, vals, f"{key} (mean over {vals.shape[1]} seeds)", key)
+    return _finish_curves(fig, ax, key, "env_steps", out or os.path.join(run_dir, "success.png"))
+
+
+def _count(n: int, what: str) -> str:
+    return f"{n} {what}" + "s" * (n != 1)
+
+
+def run_label(run_dir: str) -> str:
+    """A run's name in a comparison: its folder, env, schedule and seeds."""
+    meta = json.load(open(os.path.join(run_dir, "config.json")))
+    c = meta["config"]
+    return (f"{os.path.basename(os.path.normpath(run_dir))}: {c['env']}, "
+            f"{_count(c['num_envs'], 'env')} x {c['updates_per_env_step']:g} updates/env step, "
+            f"{_count(len(meta['seeds']), 'seed')}")
+
+
+def compare_figure(run_dirs: list[str], out: str, key: str = "eval/success",
+                   x: str = "env_steps") -> str:
+    """Several runs' learning curves (mean +- std over seeds) on one figure, e.g. the `paper`
+    and `released-code` presets or two schedules, against env steps or wall-clock."""
+    if not run_dirs:
+        raise ValueError("run_dirs=[]; give at least one run directory")
+    series = [(run_label(d), *success_series(d, key, x)) for d in run_dirs]  # checks first
+    fig, ax = plt.subplots(figsize=(6.5, 4))
+    for label, xs, vals in series:
+        _curve(ax, xs, vals, label, key)
+    return _finish_curves(fig, ax, key, x, out)
 
 
 def _plane(pos: np.ndarray) -> np.ndarray:

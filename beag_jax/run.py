@@ -25,7 +25,7 @@ from jax.sharding import PartitionSpec as PS
 import envs
 from beag_jax import checkpoint, distributed
 from beag_jax.config import TrainConfig
-from beag_jax.logs import MetricsWriter, read_rows
+from beag_jax.logs import MetricsWriter, read_rows, read_run_info
 from beag_jax.train import TRACED_FIELDS, TrainState, default_hparams, make_train
 
 
@@ -124,23 +124,14 @@ def _clock_at(rows: list[dict], run_dir: str, epoch: int) -> float | None:
         return float(at[0])
     if epoch == 0:
         return 0.0
-    info = _read_run_info(run_dir)
+    info = read_run_info(run_dir)
     if not info.get("resumed") and info.get("epochs_done") == epoch:
         return float(info["wall_s"])
     return None
 
 
-def _read_run_info(run_dir: str) -> dict:
-    """The last finished process's run_info.json; {} if none (it was killed, or never ran)."""
-    try:
-        with open(os.path.join(run_dir, "run_info.json")) as f:
-            return json.load(f)
-    except (OSError, ValueError):
-        return {}
-
-
 def _previous_segments(run_dir: str) -> list[dict]:
-    info = _read_run_info(run_dir)
+    info = read_run_info(run_dir)
     if not info:
         return []
     if "segments" in info:

@@ -29,7 +29,7 @@ import os
 import numpy as np
 
 from beag_jax.config import TrainConfig
-from beag_jax.logs import evaluated
+from beag_jax.logs import epoch_clock, evaluated, read_run_info
 from beag_jax.train import TRACED_FIELDS
 
 SUCCESS_THRESHOLD = 0.9
@@ -149,19 +149,7 @@ def summarise_run(run_dir: str, fixed: dict, traced: list[str] = ()) -> list[dic
     from beag_jax.logs import read_rows
 
     rows = read_rows(run_dir)
-    return _summarise(rows, fixed, list(traced), _epoch_clock(run_dir, rows))
-
-
-def _epoch_clock(run_dir: str, rows: list[dict]) -> dict[int, float]:
-    """Epoch -> wall-clock seconds since the run started (init, compile and warm-up included)."""
-    from beag_jax.logs import epoch_clock
-
-    try:
-        with open(os.path.join(run_dir, "run_info.json")) as f:
-            info = json.load(f)
-    except (OSError, ValueError):
-        info = None
-    return epoch_clock(rows, info)
+    return _summarise(rows, fixed, list(traced), epoch_clock(rows, read_run_info(run_dir)))
 
 
 def _first_epoch_at(rows: list[dict], threshold: float) -> int | None:

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from beag_jax import sweep
+from beag_jax.logs import epoch_clock, read_run_info
 from beag_jax.run import seed_keys
 from beag_jax.sweep import parse_grid, plan, replace_path
 from beag_jax.train import default_hparams, make_train
@@ -137,11 +138,11 @@ def test_the_epoch_clock_comes_from_the_rows_and_survives_a_resume(tmp_path):
                                                            "time/wall_s": 29.0}]
     with open(tmp_path / "run_info.json", "w") as f:
         json.dump({"resumed": True, "epoch_s": [5.0], "init_s_incl_compile_and_warmup": 1.0}, f)
-    assert sweep._epoch_clock(str(tmp_path), rows) == {1: 12.5, 2: 30.0}
+    assert epoch_clock(rows, read_run_info(str(tmp_path))) == {1: 12.5, 2: 30.0}
     # Rows from before the clock: only a run never resumed has an honest one.
     old = [{k: v for k, v in r.items() if k != "time/wall_s"} for r in rows]
-    assert sweep._epoch_clock(str(tmp_path), old) == {}
+    assert epoch_clock(old, read_run_info(str(tmp_path))) == {}
     with open(tmp_path / "run_info.json", "w") as f:
         json.dump({"resumed": False, "epoch_s": [5.0, 7.0],
                    "init_s_incl_compile_and_warmup": 1.0}, f)
-    assert sweep._epoch_clock(str(tmp_path), old) == {1: 6.0, 2: 13.0}
+    assert epoch_clock(old, read_run_info(str(tmp_path))) == {1: 6.0, 2: 13.0}

@@ -1,0 +1,80 @@
+"""Learning curves read back from a run's rows, and `beag plot --compare`, on hand-written
+run directories (no training)."""
+
+import json
+
+import numpy as np
+import pytest
+
+from beag_jax import cli
+from beag_jax.plots import compare_figure, run_label, success_series
+
+
+def _run_dir(path, rows, seeds=(0, 1), num_envs=4, upe=1.0, run_info=None):
+    path.mkdir()
+    (path / "config.json").write_text(json.dumps({
+        "config": {"env": "point-maze-u", "num_envs": num_envs,
+                   "updates_per_env_step": upe}, "seeds": list(seeds)}))
+    (path / "metrics.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+    if run_info is not None:
+        (path / "run_info.json").write_text(json.dumps(run_info))
+    return str(path)
+
+
+def _row(epoch, seed, steps, wall=None, success=None):
+    r = {"epoch": epoch, "seed": seed, "train/env_steps": steps}
+    if wall is not None:
+        r["time/wall_s"] = wall
+    if success is not None:  # epochs without the evaluation have no eval/* keys
+        r["eval/success"] = success
+    return r
+
+
+@pytest.fixture
+def runs(tmp_path):
+    a = _run_dir(tmp_path / "paper", [
+        _row(1, 0, 100, 10.0, 0.0), _row(1, 1, 100, 10.0, 0.5),
+        _row(2, 0, 200, 20.0), _row(2, 1, 200, 20.0),  # not evaluated (eval_every 2)
+        _row(3, 0, 300, 35.0, 1.0), _row(3, 1, 300, 35.0, 0.75)])
+    # Rows from before time/wall_s, of a run resumed once: its clock is unknown.
+    b = _run_dir(tmp_path / "released", [_row(1, 0, 150, success=0.25)], seeds=(0,),
+                 num_envs=1, upe=0.5, run_info={"resumed": True, "epoch_s": [5.0]})
+    return a, b
+
+
+def test_a_learning_curve_is_the_evaluated_epochs_rows(runs):
+    a, b = runs
+    xs, vals = success_series(a)
+    np.testing.assert_array_equal(xs, [100, 300])
+    np.testing.assert_array_equal(vals, [[0.0, 0.5], [1.0, 0.75]])  # (epochs, seeds)
+    xs, _ = success_series(a, x="wall_s")
+    np.testing.assert_array_equal(xs, [10.0, 35.0])
+    assert run_label(a) == "paper: point-maze-u, 4 envs x 1 updates/env step, 2 seeds"
+    assert run_label(b) == "released: point-maze-u, 1 env x 0.5 updates/env step, 1 seed"
+    with pytest.raises(ValueError, match="its rows carry no wall-clock"):
+        success_series(b, x="wall_s")
+    with pytest.raises(ValueError, match=r"key='eval/nope': not in the metrics of .*"
+                                         r"they have \['eval/success', 'time/wall_s'"):
+        success_series(a, key="eval/nope")
+    with pytest.raises(ValueError, match=r"x='steps'; must be one of \['env_steps', 'wall_s'\]"):
+        success_series(a, x="steps")
+
+
+def test_beag_plot_compare_draws_every_run_or_refuses(runs, tmp_path, capsys):
+    a, b = runs
+    out = tmp_path / "cmp.png"
+    cli.main(["plot", a, b, "--compare", str(out)])
+    assert capsys.readouterr().out.strip() == str(out)
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    # Refused before anything is drawn, naming what is wrong.
+    for argv, says in (([a, b, "--compare", str(tmp_path / "w.png"), "--x", "wall_s"],
+                        "no wall-clock"),
+                       ([a, "--x", "wall_s"], "--x and --key go with --compare"),
+                       ([a, str(tmp_path), "--compare", "c.png"], "no config.json there"),
+                       ([a, "--compare", "c.png", "--x", "clock"], "invalid choice: 'clock'")):
+        with pytest.raises(SystemExit):
+            cli.main(["plot", *argv])
+        assert says in capsys.readouterr().err, argv
+    assert not (tmp_path / "w.png").exists()
+    with pytest.raises(ValueError, match="give at least one run directory"):
+        compare_figure([], str(out))
