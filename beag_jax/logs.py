@@ -110,6 +110,13 @@ def read_run_info(run_dir: str) -> dict:
         return {}
 
 
+def card(run_info: dict) -> str:
+    """The machine a run's run_info names: the accelerator's kind, or "CPU (N cores)"."""
+    if run_info.get("platform") != "cpu":
+        return run_info.get("device", "unknown machine")
+    return f"CPU ({run_info['cpu_count']} cores)" if run_info.get("cpu_count") else "CPU"
+
+
 def epoch_clock(rows: list[dict], run_info: dict | None = None) -> dict[int, float]:
     """Epoch -> wall-clock seconds since the run started, from the rows' `time/wall_s`
     (summed over resumed processes, see beag_jax.run.train_run); epochs without it are left

@@ -14,8 +14,9 @@ matplotlib.use("Agg")
 import matplotlib.patches as mpatches  # noqa: E402
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from matplotlib.ticker import EngFormatter  # noqa: E402
 
-from beag_jax.logs import epoch_clock, read_rows, read_run_info  # noqa: E402
+from beag_jax.logs import card, epoch_clock, read_rows, read_run_info  # noqa: E402
 
 X_AXES = {"env_steps": "env steps per seed",
           "wall_s": "wall-clock s (compilation included)"}
@@ -62,15 +63,18 @@ def _curve(ax, xs, vals, label, key):
     ax.fill_between(xs, lo, hi, alpha=0.2, color=line.get_color())
 
 
-def _finish_curves(fig, ax, key, x, out):
+def _finish_curves(fig, ax, key, x, out, legend_below=False):
     ax.set_xlabel(X_AXES[x])
     ax.set_ylabel(key)
+    ax.xaxis.set_major_formatter(EngFormatter(sep=""))  # 150k, not 150000
     if _is_rate(key):
         ax.set_ylim(-0.05, 1.05)
     ax.grid(alpha=0.3)
-    ax.legend(loc="best", fontsize=8)
-    fig.tight_layout()
-    fig.savefig(out, dpi=120)
+    if legend_below:  # long labels, one per run: under the axes, not over the curves
+        ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.16), fontsize=7)
+    else:
+        ax.legend(loc="lower right", fontsize=8)
+    fig.savefig(out, dpi=120, bbox_inches="tight")
     plt.close(fig)
     return out
 
@@ -87,12 +91,12 @@ def _count(n: int, what: str) -> str:
 
 
 def run_label(run_dir: str) -> str:
-    """A run's name in a comparison: its folder, env, schedule and seeds."""
+    """A run's name in a comparison: its folder, env, schedule, seeds and machine."""
     meta = json.load(open(os.path.join(run_dir, "config.json")))
-    c = meta["config"]
+    c, info = meta["config"], read_run_info(run_dir)
     return (f"{os.path.basename(os.path.normpath(run_dir))}: {c['env']}, "
             f"{_count(c['num_envs'], 'env')} x {c['updates_per_env_step']:g} updates/env step, "
-            f"{_count(len(meta['seeds']), 'seed')}")
+            f"{_count(len(meta['seeds']), 'seed')}" + (f", {card(info)}" if info else ""))
 
 
 def compare_figure(run_dirs: list[str], out: str, key: str = "eval/success",
@@ -102,10 +106,10 @@ def compare_figure(run_dirs: list[str], out: str, key: str = "eval/success",
     if not run_dirs:
         raise ValueError("run_dirs=[]; give at least one run directory")
     series = [(run_label(d), *success_series(d, key, x)) for d in run_dirs]  # checks first
-    fig, ax = plt.subplots(figsize=(6.5, 4))
+    fig, ax = plt.subplots(figsize=(6.5, 3.5))
     for label, xs, vals in series:
         _curve(ax, xs, vals, label, key)
-    return _finish_curves(fig, ax, key, x, out)
+    return _finish_curves(fig, ax, key, x, out, legend_below=True)
 
 
 def _plane(pos: np.ndarray) -> np.ndarray:

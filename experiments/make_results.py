@@ -19,7 +19,9 @@ from typing import NamedTuple
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+from beag_jax import logs  # noqa: E402
 from beag_jax.logs import epoch_clock, evaluated, last_evaluated, read_rows  # noqa: E402
+from beag_jax.plots import compare_figure  # noqa: E402
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -95,8 +97,7 @@ def summarize(run_dir: str) -> str:
     to09 = [steps_to(rows, s) for s in meta["seeds"]]
     name = os.path.basename(run_dir)
     rel = os.path.relpath(run_dir, ROOT)
-    card = (f"CPU ({info['cpu_count']} cores)" if info.get("cpu_count") else "CPU") \
-        if info["platform"] == "cpu" else info["device"]
+    card = logs.card(info)
     clock = epoch_clock(rows)
     lines = [
         f"### {cfg['env']} ({name})",
@@ -207,14 +208,39 @@ def schedule_table(runs: list[str]) -> list[str]:
 
             got_first, first, _ = at(1e-6)
             reached, to09, wall = at(0.9)
-            card = (f"CPU ({info.get('cpu_count')} cores)" if info["platform"] == "cpu"
-                    else info["device"])
+            card = logs.card(info)
             last = max(r["epoch"] for r in rows)
             run_steps = int(np.mean([r["train/env_steps"] for r in rows if r["epoch"] == last]))
             lines.append(f"| {os.path.basename(d)} | {card} | {len(seeds)} | {n} | {ratio} | "
                          f"{cfg['batch_size']} | {run_steps:,} | {got_first}/{len(seeds)} | "
                          f"{first} | {reached}/{len(seeds)} | {to09} | {wall} |")
         out += lines + [""]
+    return out
+
+
+def compared_figures(runs: list[str]) -> list[str]:
+    """Each env's runs on one figure (`beag plot --compare`), against env steps and against
+    wall-clock where every run has one; written to results/compared/."""
+    by_env: dict[str, list[str]] = {}
+    for d in runs:
+        env = json.load(open(os.path.join(d, "config.json")))["config"]["env"]
+        by_env.setdefault(env, []).append(d)
+    out_dir = os.path.join(ROOT, "results", "compared")
+    out = []
+    for env, dirs in sorted(by_env.items()):
+        if len(dirs) < 2:
+            continue
+        os.makedirs(out_dir, exist_ok=True)
+        out += [f"### Runs compared: {env} (`beag plot --compare`)", ""]
+        for x in ("env_steps", "wall_s"):
+            path = os.path.join(out_dir, f"{env}_{x}.png")
+            try:
+                compare_figure(dirs, path, x=x)
+            except ValueError as err:  # a run without a clock: env steps only
+                out.append(f"Against wall-clock: not drawn ({str(err).replace(ROOT + '/', '')}).")
+                continue
+            out.append(f"![{env} against {x}]({os.path.relpath(path, ROOT)})")
+        out.append("")
     return out
 
 
@@ -515,8 +541,7 @@ def sweep_table(summary: str, sweep_dir: str) -> str:
 
     rows = list(csv.DictReader(open(summary)))
     infos = [json.load(open(p)) for p in glob.glob(os.path.join(sweep_dir, "*", "run_info.json"))]
-    cards = sorted({i["device"] if i["platform"] != "cpu" else f"CPU ({i['cpu_count']} cores)"
-                    for i in infos})
+    cards = sorted({logs.card(i) for i in infos})
     shas = sorted({i.get("git_sha", "?") for i in infos})
     cols = list(rows[0])
     out = [f"card: {', '.join(cards)}; commit: {', '.join(shas)}.", "",
@@ -538,6 +563,7 @@ def main():
                "antmaze-bottleneck": "Bottleneck, one GPU", "reacher3d-wall": "Reacher3D-wall"}
     done = {json.load(open(os.path.join(d, "config.json")))["config"]["env"] for d in runs}
     body += schedule_table(runs)
+    body += compared_figures(runs)
     missing = [v for k, v in planned.items() if k not in done]
     if missing:
         body += ["Not measured yet (no result directory under results/): " + "; ".join(missing)

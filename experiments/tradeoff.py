@@ -24,6 +24,7 @@ import sys
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+from beag_jax import logs  # noqa: E402
 from beag_jax.logs import epoch_clock, read_rows  # noqa: E402
 from beag_jax.sweep import SUCCESS_THRESHOLD  # noqa: E402
 
@@ -115,8 +116,7 @@ def report(out: str) -> str:
             cfg = json.load(f)
         meta = (f"env {cfg['config']['env']}, {len(cfg['seeds'])} seeds per combination, "
                 f"commit {info.get('git_sha', 'not recorded')};")
-        card = (f"CPU ({info.get('cpu_count')} cores)" if info["platform"] == "cpu"
-                else info["device"])
+        card = logs.card(info)
         label = f"envs {s['num_envs']}, upd/step {s['updates_per_env_step']}, B {s['batch_size']}"
         ax1.plot(steps, succ, label=label)
         ax2.plot(wall, succ, label=label)

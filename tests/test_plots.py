@@ -38,7 +38,8 @@ def runs(tmp_path):
         _row(3, 0, 300, 35.0, 1.0), _row(3, 1, 300, 35.0, 0.75)])
     # Rows from before time/wall_s, of a run resumed once: its clock is unknown.
     b = _run_dir(tmp_path / "released", [_row(1, 0, 150, success=0.25)], seeds=(0,),
-                 num_envs=1, upe=0.5, run_info={"resumed": True, "epoch_s": [5.0]})
+                 num_envs=1, upe=0.5, run_info={"resumed": True, "epoch_s": [5.0],
+                                                 "platform": "cpu", "cpu_count": 2})
     return a, b
 
 
@@ -50,7 +51,8 @@ def test_a_learning_curve_is_the_evaluated_epochs_rows(runs):
     xs, _ = success_series(a, x="wall_s")
     np.testing.assert_array_equal(xs, [10.0, 35.0])
     assert run_label(a) == "paper: point-maze-u, 4 envs x 1 updates/env step, 2 seeds"
-    assert run_label(b) == "released: point-maze-u, 1 env x 0.5 updates/env step, 1 seed"
+    assert run_label(b) == ("released: point-maze-u, 1 env x 0.5 updates/env step, 1 seed, "
+                            "CPU (2 cores)")
     with pytest.raises(ValueError, match="its rows carry no wall-clock"):
         success_series(b, x="wall_s")
     with pytest.raises(ValueError, match=r"key='eval/nope': not in the metrics of .*"
