@@ -299,8 +299,9 @@ def _plot(argv):
     p.add_argument("run_dirs", nargs="+", metavar="run_dir")
     p.add_argument("--compare", metavar="OUT.png", help="write one figure of every run's "
                    "learning curve (mean +- std over seeds) to OUT.png instead")
-    p.add_argument("--x", choices=("env_steps", "wall_s"), default="env_steps",
-                   help="--compare's x axis: env steps per seed or wall-clock seconds")
+    p.add_argument("--x", choices=("env_steps", "gradient_steps", "wall_s"),
+                   default="env_steps", help="--compare's x axis: env steps or gradient steps "
+                   "per seed, or wall-clock seconds")
     p.add_argument("--key", default="eval/success",
                    help="--compare's metric (default eval/success; e.g. eval/success_strict)")
     a = p.parse_args(argv)

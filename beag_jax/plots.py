@@ -19,14 +19,26 @@ from matplotlib.ticker import EngFormatter  # noqa: E402
 from beag_jax.logs import card, epoch_clock, read_rows, read_run_info  # noqa: E402
 
 X_AXES = {"env_steps": "env steps per seed",
+          "gradient_steps": "gradient steps per seed",
           "wall_s": "wall-clock s (compilation included)"}
+
+
+def gradient_steps(meta: dict, env_steps):
+    """Gradient steps a seed had taken at `env_steps` (warm-up included), from its
+    config.json: the schedule's round(num_envs x updates_per_env_step) per vector step after
+    the warm-up. Runs whose learning is bound by updates line up on this axis."""
+    c = meta["config"]
+    per_vector_step = max(0, round(c["num_envs"] * c["updates_per_env_step"]))
+    return np.maximum(np.asarray(env_steps) - meta["warmup_steps"], 0) * per_vector_step \
+        / c["num_envs"]
 
 
 def success_series(run_dir: str, key: str = "eval/success",
                    x: str = "env_steps") -> tuple[np.ndarray, np.ndarray]:
     """A run's learning curve: per evaluated epoch, x (its env steps per seed, or with
     x="wall_s" the seconds since the run began, summed over resumed processes:
-    `logs.epoch_clock`) and the (epochs, seeds) values of `key`."""
+    `logs.epoch_clock`, or x="gradient_steps" the updates a seed had taken) and the
+    (epochs, seeds) values of `key`."""
     if x not in X_AXES:
         raise ValueError(f"x={x!r}; must be one of {sorted(X_AXES)}")
     all_rows = read_rows(run_dir)
@@ -47,6 +59,8 @@ def success_series(run_dir: str, key: str = "eval/success",
     else:
         xs = np.array([np.mean([r["train/env_steps"] for r in rows if r["epoch"] == e])
                        for e in epochs])
+        if x == "gradient_steps":
+            xs = gradient_steps(json.load(open(os.path.join(run_dir, "config.json"))), xs)
     return xs, np.array([[r[key] for r in rows if r["epoch"] == e] for e in epochs])
 
 

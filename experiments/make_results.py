@@ -21,7 +21,7 @@ import numpy as np
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 from beag_jax import logs  # noqa: E402
 from beag_jax.logs import epoch_clock, evaluated, last_evaluated, read_rows  # noqa: E402
-from beag_jax.plots import compare_figure  # noqa: E402
+from beag_jax.plots import compare_figure, gradient_steps  # noqa: E402
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -191,7 +191,6 @@ def schedule_table(runs: list[str]) -> list[str]:
             info = json.load(open(os.path.join(d, "run_info.json")))
             cfg, rows, seeds = meta["config"], read_rows(d), meta["seeds"]
             n, ratio = cfg["num_envs"], cfg["updates_per_env_step"]
-            per_env_step = max(0, round(n * ratio)) / n
             steps = {(r["seed"], r["epoch"]): int(r["train/env_steps"]) for r in rows}
             clock = epoch_clock(rows, info)
 
@@ -201,7 +200,7 @@ def schedule_table(runs: list[str]) -> list[str]:
                 if not hit:
                     return "0", "not reached", "-"
                 med = float(np.median([steps[(s, e)] for s, e in hit.items()]))
-                grad = (med - meta["warmup_steps"]) * per_env_step
+                grad = float(gradient_steps(meta, med))
                 walls = [clock[e] for e in hit.values() if e in clock]
                 return (str(len(hit)), f"{med:,.0f} ({grad:,.0f})",
                         f"{np.median(walls):,.0f}" if walls else "-")
@@ -219,12 +218,16 @@ def schedule_table(runs: list[str]) -> list[str]:
 
 
 def compared_figures(runs: list[str]) -> list[str]:
-    """Each env's runs on one figure (`beag plot --compare`), against env steps and against
-    wall-clock where every run has one; written to results/compared/."""
+    """Each env's runs on one figure (`beag plot --compare`), against env steps, gradient
+    steps where schedules differ, and wall-clock where every run has one; written to
+    results/compared/."""
     by_env: dict[str, list[str]] = {}
+    schedules: dict[str, set] = {}
     for d in runs:
-        env = json.load(open(os.path.join(d, "config.json")))["config"]["env"]
-        by_env.setdefault(env, []).append(d)
+        cfg = json.load(open(os.path.join(d, "config.json")))["config"]
+        by_env.setdefault(cfg["env"], []).append(d)
+        schedules.setdefault(cfg["env"], set()).add(
+            (cfg["num_envs"], cfg["updates_per_env_step"]))
     out_dir = os.path.join(ROOT, "results", "compared")
     out = []
     for env, dirs in sorted(by_env.items()):
@@ -232,7 +235,10 @@ def compared_figures(runs: list[str]) -> list[str]:
             continue
         os.makedirs(out_dir, exist_ok=True)
         out += [f"### Runs compared: {env} (`beag plot --compare`)", ""]
-        for x in ("env_steps", "wall_s"):
+        axes = ["env_steps", "gradient_steps", "wall_s"]
+        if len(schedules[env]) < 2:  # one schedule: gradient steps say what env steps do
+            axes.remove("gradient_steps")
+        for x in axes:
             path = os.path.join(out_dir, f"{env}_{x}.png")
             try:
                 compare_figure(dirs, path, x=x)

@@ -14,7 +14,7 @@ def _run_dir(path, rows, seeds=(0, 1), num_envs=4, upe=1.0, run_info=None):
     path.mkdir()
     (path / "config.json").write_text(json.dumps({
         "config": {"env": "point-maze-u", "num_envs": num_envs,
-                   "updates_per_env_step": upe}, "seeds": list(seeds)}))
+                   "updates_per_env_step": upe}, "seeds": list(seeds), "warmup_steps": 50}))
     (path / "metrics.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
     if run_info is not None:
         (path / "run_info.json").write_text(json.dumps(run_info))
@@ -38,7 +38,7 @@ def runs(tmp_path):
         _row(3, 0, 300, 35.0, 1.0), _row(3, 1, 300, 35.0, 0.75)])
     # Rows from before time/wall_s, of a run resumed once: its clock is unknown.
     b = _run_dir(tmp_path / "released", [_row(1, 0, 150, success=0.25)], seeds=(0,),
-                 num_envs=1, upe=0.5, run_info={"resumed": True, "epoch_s": [5.0],
+                 num_envs=2, upe=0.5, run_info={"resumed": True, "epoch_s": [5.0],
                                                  "platform": "cpu", "cpu_count": 2})
     return a, b
 
@@ -50,15 +50,19 @@ def test_a_learning_curve_is_the_evaluated_epochs_rows(runs):
     np.testing.assert_array_equal(vals, [[0.0, 0.5], [1.0, 0.75]])  # (epochs, seeds)
     xs, _ = success_series(a, x="wall_s")
     np.testing.assert_array_equal(xs, [10.0, 35.0])
+    # Gradient steps after the 50 warm-up steps: 4 updates per step of 4 envs in a, 1 per
+    # step of 2 envs in b.
+    np.testing.assert_array_equal(success_series(a, x="gradient_steps")[0], [50, 250])
+    np.testing.assert_array_equal(success_series(b, x="gradient_steps")[0], [50])
     assert run_label(a) == "paper: point-maze-u, 4 envs x 1 updates/env step, 2 seeds"
-    assert run_label(b) == ("released: point-maze-u, 1 env x 0.5 updates/env step, 1 seed, "
+    assert run_label(b) == ("released: point-maze-u, 2 envs x 0.5 updates/env step, 1 seed, "
                             "CPU (2 cores)")
     with pytest.raises(ValueError, match="its rows carry no wall-clock"):
         success_series(b, x="wall_s")
     with pytest.raises(ValueError, match=r"key='eval/nope': not in the metrics of .*"
                                          r"they have \['eval/success', 'time/wall_s'"):
         success_series(a, key="eval/nope")
-    with pytest.raises(ValueError, match=r"x='steps'; must be one of \['env_steps', 'wall_s'\]"):
+    with pytest.raises(ValueError, match=r"x='steps'; must be one of \['env_steps', 'gradie"):
         success_series(a, x="steps")
 
 
