@@ -161,12 +161,9 @@ def summarize(run_dir: str) -> str:
     return "\n".join(lines)
 
 
-def schedule_table(runs: list[str]) -> list[str]:
-    """One env's runs side by side by schedule (issue 5's trade-off: envs per seed x updates
-    per env step x batch -> env steps and wall-clock to 0.9). The gradient steps a seed had
-    taken by then are derived from the schedule: learning that is bound by updates, not by
-    env steps, shows as equal gradient steps at unequal env steps. Cards differ between rows,
-    so wall-clocks compare only within one card."""
+def _runs_by_env(runs: list[str]) -> tuple[dict[str, list[str]], dict[str, set]]:
+    """Run directories per env, and each env's schedules (envs per seed, updates per env
+    step, batch)."""
     by_env: dict[str, list[str]] = {}
     schedules: dict[str, set] = {}
     for d in runs:
@@ -174,6 +171,16 @@ def schedule_table(runs: list[str]) -> list[str]:
         by_env.setdefault(cfg["env"], []).append(d)
         schedules.setdefault(cfg["env"], set()).add(
             (cfg["num_envs"], cfg["updates_per_env_step"], cfg["batch_size"]))
+    return by_env, schedules
+
+
+def schedule_table(runs: list[str]) -> list[str]:
+    """One env's runs side by side by schedule (issue 5's trade-off: envs per seed x updates
+    per env step x batch -> env steps and wall-clock to 0.9). The gradient steps a seed had
+    taken by then are derived from the schedule: learning that is bound by updates, not by
+    env steps, shows as equal gradient steps at unequal env steps. Cards differ between rows,
+    so wall-clocks compare only within one card."""
+    by_env, schedules = _runs_by_env(runs)
     out = []
     for env, dirs in sorted(by_env.items()):
         if len(schedules[env]) < 2:  # runs that differ in other settings only
@@ -221,13 +228,7 @@ def compared_figures(runs: list[str]) -> list[str]:
     """Each env's runs on one figure (`beag plot --compare`), against env steps, gradient
     steps where schedules differ, and wall-clock where every run has one; written to
     results/compared/."""
-    by_env: dict[str, list[str]] = {}
-    schedules: dict[str, set] = {}
-    for d in runs:
-        cfg = json.load(open(os.path.join(d, "config.json")))["config"]
-        by_env.setdefault(cfg["env"], []).append(d)
-        schedules.setdefault(cfg["env"], set()).add(
-            (cfg["num_envs"], cfg["updates_per_env_step"]))
+    by_env, schedules = _runs_by_env(runs)
     out_dir = os.path.join(ROOT, "results", "compared")
     out = []
     for env, dirs in sorted(by_env.items()):
