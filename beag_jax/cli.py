@@ -392,24 +392,48 @@ def use_compilation_cache() -> str | None:
     `--resume` of the same program loads it instead of compiling it again (point-maze-u, 2
     seeds, this project's CPU: 46 s -> 16 s for a 2-epoch run, the same metrics). Where: JAX's
     own JAX_COMPILATION_CACHE_DIR if set, else BEAG_COMPILATION_CACHE (`none` turns it off),
-    else ~/.cache/beag_jax/xla; at most 4 GiB, the least recently used entries evicted. Returns
-    the directory, or None when off. Called before anything compiles."""
+    else ~/.cache/beag_jax/xla. Returns the directory, or None when off. Called before
+    anything compiles.
+
+    Our own directory is kept under 4 GiB, the least recently used entries evicted. JAX's is
+    left to JAX's own settings (JAX_COMPILATION_CACHE_MAX_SIZE): other JAX programs may share
+    it, and a JAX program without a size cap writes entries without the access-time file that
+    eviction reads, after which JAX before jax-ml/jax#39883 (0.10.2 among them) fails every
+    write of a capped process (reads go on), so a capped `beag` would silently stop caching."""
     import jax
 
-    where = os.environ.get("JAX_COMPILATION_CACHE_DIR") or os.environ.get(
-        "BEAG_COMPILATION_CACHE",
-        os.path.join(os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache"),
-                     "beag_jax", "xla"))
+    if os.environ.get("JAX_COMPILATION_CACHE_DIR"):
+        jax.config.update("jax_compilation_cache_dir", os.environ["JAX_COMPILATION_CACHE_DIR"])
+        return os.environ["JAX_COMPILATION_CACHE_DIR"]
+    where = os.environ.get("BEAG_COMPILATION_CACHE", os.path.join(
+        os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache"), "beag_jax", "xla"))
     if where.lower() == "none":
         return None
     jax.config.update("jax_compilation_cache_dir", where)
     try:  # eviction (and the lock that makes concurrent processes safe) needs filelock
         import filelock  # noqa: F401
-
-        jax.config.update("jax_compilation_cache_max_size", COMPILATION_CACHE_MAX_BYTES)
     except ImportError:  # an install without our dependencies (e.g. --no-deps): unbounded
-        pass
+        return where
+    _adopt_orphaned_entries(where)
+    jax.config.update("jax_compilation_cache_max_size", COMPILATION_CACHE_MAX_BYTES)
     return where
+
+
+def _adopt_orphaned_entries(where: str) -> None:
+    """Give every cache entry without its access-time file one of time 0 (the least recently
+    used), as jax-ml/jax#39883 reads a missing one: such an orphan (written before the cap was
+    on, or by a process killed between the two files) would otherwise fail every write."""
+    if not os.path.isdir(where):
+        return
+    for name in os.listdir(where):
+        if name.endswith("-cache"):
+            atime = os.path.join(where, name[: -len("-cache")] + "-atime")
+            if not os.path.exists(atime):
+                try:
+                    with open(atime, "xb") as f:  # "x": a concurrent writer's stays
+                        f.write((0).to_bytes(8, "little"))
+                except OSError:
+                    pass
 
 
 def main(argv=None):

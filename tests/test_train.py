@@ -404,9 +404,10 @@ def test_the_cli_compilation_cache_is_jaxs_then_beags_then_the_users_cache(monke
         monkeypatch.setenv("JAX_COMPILATION_CACHE_DIR", "/x/jax")
         monkeypatch.setenv("BEAG_COMPILATION_CACHE", "/x/beag")
         assert cli.use_compilation_cache() == "/x/jax"
-        assert jax.config.jax_compilation_cache_max_size == 4 << 30  # evicted past 4 GiB
+        assert jax.config.jax_compilation_cache_max_size == before[1]  # JAX's: left to JAX
         monkeypatch.delenv("JAX_COMPILATION_CACHE_DIR")
         assert cli.use_compilation_cache() == "/x/beag" == jax.config.jax_compilation_cache_dir
+        assert jax.config.jax_compilation_cache_max_size == 4 << 30  # ours: evicted past 4 GiB
         monkeypatch.delenv("BEAG_COMPILATION_CACHE")
         monkeypatch.setenv("XDG_CACHE_HOME", "/x/xdg")
         assert cli.use_compilation_cache() == "/x/xdg/beag_jax/xla"
@@ -417,6 +418,45 @@ def test_the_cli_compilation_cache_is_jaxs_then_beags_then_the_users_cache(monke
     finally:
         jax.config.update("jax_compilation_cache_dir", before[0])
         jax.config.update("jax_compilation_cache_max_size", before[1])
+
+
+_COMPILE_ONE = """
+import sys, jax, jax.numpy as jnp
+if sys.argv[1] == "capped":
+    from beag_jax.cli import use_compilation_cache
+    use_compilation_cache()
+jax.jit(lambda x: x * float(sys.argv[2]))(jnp.ones(3)).block_until_ready()
+"""
+
+
+def test_a_capped_cache_keeps_writing_after_an_uncapped_process_wrote_to_it(tmp_path):
+    """An entry written without a size cap has no access-time file, and JAX 0.10.2 then fails
+    every write of a capped process (jax-ml/jax#39880): `beag`'s own cache adopts such
+    entries first, so it goes on caching."""
+    env = {k: v for k, v in os.environ.items() if k != "JAX_COMPILATION_CACHE_DIR"}
+    env.update(BEAG_COMPILATION_CACHE=str(tmp_path), JAX_PLATFORMS="cpu",
+               JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0",
+               JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES="0")
+
+    def compile_one(mode, factor):
+        args = [sys.executable, "-c", _COMPILE_ONE, mode, factor]
+        if mode == "uncapped":
+            env_run = {**env, "JAX_COMPILATION_CACHE_DIR": str(tmp_path)}
+        else:
+            env_run = env
+        res = subprocess.run(args, env=env_run, capture_output=True, text=True, timeout=120)
+        assert res.returncode == 0, res.stderr[-2000:]
+        return res.stderr
+
+    compile_one("uncapped", "2.0")
+    orphans = {p.name for p in tmp_path.glob("*-cache")}
+    assert orphans and not list(tmp_path.glob("*-atime"))
+    err = compile_one("capped", "3.0")
+    assert "Error writing persistent compilation cache" not in err, err[-2000:]
+    new = {p.name for p in tmp_path.glob("*-cache")} - orphans
+    assert new, "the capped process wrote nothing"
+    atimes = {p.name[: -len("-atime")] for p in tmp_path.glob("*-atime")}
+    assert atimes == {p[: -len("-cache")] for p in orphans | new}
 
 
 def test_cli_train_writes_config_metrics_and_plots(tmp_path, capsys, monkeypatch):
