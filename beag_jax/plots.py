@@ -116,7 +116,8 @@ def run_label(run_dir: str) -> str:
 def compare_figure(run_dirs: list[str], out: str, key: str = "eval/success",
                    x: str = "env_steps") -> str:
     """Several runs' learning curves (mean +- std over seeds) on one figure, e.g. the `paper`
-    and `released-code` presets or two schedules, against env steps or wall-clock."""
+    and `released-code` presets or two schedules, against env steps, gradient steps or
+    wall-clock (`X_AXES`)."""
     if not run_dirs:
         raise ValueError("run_dirs=[]; give at least one run directory")
     series = [(run_label(d), *success_series(d, key, x)) for d in run_dirs]  # checks first
