@@ -59,7 +59,8 @@ def load_run(run_dir: str, make_distance_fn=None, replay: bool = False) -> Saved
     Evaluating, planning and reading the graph or the agent need no replay, so by default the
     replay buffers are not read (`state.buffer` is None): they are most of a checkpoint (410
     MB of an AntMaze seed's 418 MB at the paper preset), which a many-seed sweep would
-    otherwise hold in host memory at once. `replay=True` restores them too."""
+    otherwise hold in host memory at once. `replay=True` restores them too, as training on
+    from the state (`trainer.epoch`) needs."""
     if not isinstance(replay, bool):
         raise TypeError(f"replay={replay!r}; must be True or False")
     check_distance_fn(run_dir, make_distance_fn, "load")

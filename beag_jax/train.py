@@ -599,6 +599,9 @@ def make_train(cfg: TrainConfig, env, make_distance_fn: MakeDistanceFn | None = 
         unless `evaluate_now` is False (its metrics are then NaN). A traced `evaluate_now`
         must be the same for every vmapped row (`in_axes=None`): a batched one would run the
         evaluation in every row anyway (vmap turns lax.cond into a select)."""
+        if ts.buffer is None:
+            raise ValueError("this TrainState has no replay buffers (load_run(run_dir) leaves "
+                             "them on disk); training on needs load_run(run_dir, replay=True)")
         ts, m = jax.lax.scan(train_episode, batched_like(ts, ts.key), None,
                              length=cfg.rounds_per_epoch)
         metrics = jax.tree.map(jnp.mean, m)

@@ -57,6 +57,10 @@ def test_load_run_reads_the_replay_buffers_only_when_asked(saved):
     assert [k for k, _ in without] == [k for k, _ in rest]
     for (k, a), (_, b) in zip(without, rest, strict=True):
         np.testing.assert_array_equal(a, b, err_msg=k)
+    # Training on needs the buffers: said at trace time, before anything compiles.
+    with pytest.raises(ValueError, match=r"no replay buffers .* load_run\(run_dir, replay=True"):
+        jax.eval_shape(jax.vmap(run.trainer.epoch), run.state)
+    jax.eval_shape(jax.vmap(full.trainer.epoch), full.state)
     with pytest.raises(TypeError, match="replay='yes'; must be True or False"):
         load_run(run_dir, replay="yes")
 
