@@ -29,7 +29,7 @@ import os
 import numpy as np
 
 from beag_jax.config import TrainConfig
-from beag_jax.logs import epoch_clock, evaluated, read_run_info
+from beag_jax.logs import epoch_clock, evaluated, read_rows, read_run_info
 from beag_jax.train import TRACED_FIELDS
 
 SUCCESS_THRESHOLD = 0.9
@@ -146,8 +146,6 @@ def _env(cfg):
 
 def summarise_run(run_dir: str, fixed: dict, traced: list[str] = ()) -> list[dict]:
     """summary.csv's rows for one finished run directory: one per traced combination."""
-    from beag_jax.logs import read_rows
-
     rows = read_rows(run_dir)
     return _summarise(rows, fixed, list(traced), epoch_clock(rows, read_run_info(run_dir)))
 

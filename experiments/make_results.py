@@ -80,21 +80,38 @@ def _at_clock(rows: list[dict], seed: int, clock: dict[int, float]) -> str:
     return f" ({clock[e]:,.0f} s)" if e in clock else ""
 
 
-def summarize(run_dir: str) -> str:
+class Run(NamedTuple):
+    """What a run directory holds, read once for its section and its overview line."""
+
+    meta: dict
+    info: dict
+    rows: list[dict]
+    last_epoch: int
+    steps: int  # env steps per seed at the last epoch
+    final: list[dict]  # the last evaluated epoch's rows, one per seed
+    to09: list[int | None]  # env steps to 0.9 per seed
+
+
+def read_run(run_dir: str) -> Run:
     meta = json.load(open(os.path.join(run_dir, "config.json")))
     info = json.load(open(os.path.join(run_dir, "run_info.json")))
     rows = read_rows(run_dir)
-    cfg = meta["config"]
     last_epoch = max(r["epoch"] for r in rows)
+    steps = int(np.mean([r["train/env_steps"] for r in rows if r["epoch"] == last_epoch]))
+    return Run(meta, info, rows, last_epoch, steps,
+               last_evaluated(rows),  # (the last epoch's, unless eval_every skipped it)
+               [steps_to(rows, s) for s in meta["seeds"]])
+
+
+def summarize(run_dir: str) -> str:
+    meta, info, rows, last_epoch, steps, final, to09 = read_run(run_dir)
+    cfg = meta["config"]
     last = [r for r in rows if r["epoch"] == last_epoch]
-    final = last_evaluated(rows)  # (the last epoch's, unless eval_every skipped it)
     final_at = "" if final[0]["epoch"] == last_epoch else f" at epoch {final[0]['epoch']}"
     best = {s: max(r["eval/success"] for r in evaluated(rows) if r["seed"] == s)
             for s in meta["seeds"]}
     succ = np.array([r["eval/success"] for r in final])
     strict = np.array([r["eval/success_strict"] for r in final])
-    steps = int(np.mean([r["train/env_steps"] for r in last]))
-    to09 = [steps_to(rows, s) for s in meta["seeds"]]
     name = os.path.basename(run_dir)
     rel = os.path.relpath(run_dir, ROOT)
     card = logs.card(info)
@@ -167,13 +184,9 @@ def overview_table(runs: list[str]) -> list[str]:
     out = ["| run | env | card | seeds | env steps per seed | final success | seeds at 0.9 "
            "| env steps to 0.9 (median) | wall-clock |", "|---|---|---|---|---|---|---|---|---|"]
     for d in runs:
-        meta = json.load(open(os.path.join(d, "config.json")))
-        info = json.load(open(os.path.join(d, "run_info.json")))
-        rows = read_rows(d)
-        last_epoch = max(r["epoch"] for r in rows)
-        steps = int(np.mean([r["train/env_steps"] for r in rows if r["epoch"] == last_epoch]))
-        succ = np.array([r["eval/success"] for r in last_evaluated(rows)])
-        hit = [t for s in meta["seeds"] if (t := steps_to(rows, s)) is not None]
+        meta, info, rows, last_epoch, steps, final, to09 = read_run(d)
+        succ = np.array([r["eval/success"] for r in final])
+        hit = [t for t in to09 if t is not None]
         wall = _wall_text(info, epoch_clock(rows), last_epoch)  # as its section says it
         out.append(f"| {os.path.basename(d)} | {meta['config']['env']} | {logs.card(info)} | "
                    f"{len(meta['seeds'])} | {steps:,} | {succ.mean():.2f} +- {succ.std():.2f} | "
