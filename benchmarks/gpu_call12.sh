@@ -5,7 +5,10 @@
 # when its budget ran out), to the released 1.02M env steps per seed. Each call stops before
 # an epoch that would overrun BUDGET_S (default 480 s). Evaluates every second epoch and the
 # last one a call allows (an evaluation was about a fifth of an epoch on the H200, share_eval
-# 0.207), so the 12 epochs need about 50 s less. Into $OUT/antmaze_u_1m.tar.gz.
-bash experiments/gpu_train_resumable.sh antmaze_u_1m antmaze-u "${BUDGET_S:-480}" \
-  --seeds 5 --config.num-envs 128 --config.updates-per-env-step 0.5 \
+# 0.207), so the 12 epochs need about 50 s less. UPE (default 0.5) sets the updates per env
+# step: UPE=1 is the released replay ratio (one gradient step per env step), its run named
+# antmaze_u_1m_upe1. Into $OUT/<run name>.tar.gz.
+name=$(bash benchmarks/gpu_run_name.sh)
+bash experiments/gpu_train_resumable.sh "$name" antmaze-u "${BUDGET_S:-480}" \
+  --seeds 5 --config.num-envs 128 --config.updates-per-env-step "${UPE:-0.5}" \
   --config.episodes-per-epoch 128 --config.eval-every 2
