@@ -5,7 +5,7 @@
 # BUDGET_S some minutes less than the call's limit.
 set -u
 name=$1; env=$2; budget=$3; shift 3
-source benchmarks/gpu_setup.sh
+source benchmarks/device/gpu_setup.sh
 python3 -m beag_jax.cli train --env "$env" --preset paper --out runs/$name \
   --time-budget-s "$budget" --no-checkpoints "$@" 2>&1 | grep -v -i -E "warn|warp" | tr '\r' '\n' | tail -25
 pack_run "$name"

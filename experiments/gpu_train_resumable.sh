@@ -10,7 +10,7 @@
 # runs/ is gone and the run starts afresh: the output says which happened.
 set -u
 name=$1; env=$2; budget=$3; shift 3
-source benchmarks/gpu_setup.sh
+source benchmarks/device/gpu_setup.sh
 export JAX_COMPILATION_CACHE_DIR=$PWD/runs/jax_cache
 run=runs/$name
 if [ -f $run/config.json ]; then

@@ -4,7 +4,7 @@
 # 1024 and 4096 x 1 and 64 seeds (the H100 rows so far cover 1024 only). Issue 2: AntMaze-U
 # with and without walls at 4096 envs. Issue 4: learner rows. Issue 5: end-to-end AntMaze-U at
 # 8 seeds x 128 envs with time shares.
-source benchmarks/gpu_setup.sh
+source benchmarks/device/gpu_setup.sh
 timeout 120 python3 benchmarks/bench_planner.py --caps 256 1024 4096 --seeds 1 64 --out $R 2>&1 \
   | grep '^{' | cut -c 1-300
 env_row 55 --envs antmaze-u --batches 4096 --plain

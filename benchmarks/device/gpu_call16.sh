@@ -4,7 +4,7 @@
 # 64 seeds x 16 envs and, with the Euler option, at 8 seeds x 128 envs (on the H200 the RK4
 # physics took about as long as the learner at that size: 30K env steps/s at 1024 envs against
 # 1,586 updates/s), Reacher3D-wall, the other mazes.
-source benchmarks/gpu_setup.sh
+source benchmarks/device/gpu_setup.sh
 env_row 60 --envs antmaze-u --batches 4096 --mjx-step
 e2e 150 --seeds 64 --num-envs 16 --episodes 16
 e2e 140 --seeds 8 --num-envs 128 --episodes 128 --integrator Euler

@@ -4,7 +4,7 @@
 # training budget can still fill. AntMaze-U at 1/1024/4096/16384 envs with the rolled RK4 and
 # the ant without walls (issue 2's sweep and walls ratio), the same at 4096 through mjx.step
 # (the rolled RK4's A/B), planner and learner rows, then Reacher3D-wall and the other mazes.
-source benchmarks/gpu_setup.sh
+source benchmarks/device/gpu_setup.sh
 env_row 55 --envs antmaze-u --batches 4096 --plain
 env_row 75 --envs antmaze-u --batches 1 1024 16384
 env_row 60 --envs antmaze-u --batches 4096 --mjx-step

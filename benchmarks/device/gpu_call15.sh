@@ -5,7 +5,7 @@
 # planner and learner rows. Issue 5: end-to-end AntMaze-U at 1 and 8 seeds x 128 envs (200-step
 # episodes, 0.5 updates per env step) with time shares, compile time and peak memory.
 # gpu_call16.sh is the rest.
-source benchmarks/gpu_setup.sh
+source benchmarks/device/gpu_setup.sh
 env_row 55 --envs antmaze-u --batches 4096 --plain
 env_row 75 --envs antmaze-u --batches 1 1024 16384
 planner_and_learner_rows

@@ -8,7 +8,7 @@
 start=$SECONDS
 left() { echo $(( ${CALL_S:-390} - (SECONDS - start) )); }
 fits() { [ "$(left)" -ge "$1" ]; }
-source benchmarks/gpu_setup.sh
+source benchmarks/device/gpu_setup.sh
 cb=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN
 fits 70 && learner_row 70 --seeds 8 64 --schedule static
 fits 35 && XLA_FLAGS="--xla_gpu_enable_command_buffer=$cb,WHILE,CONDITIONAL" \

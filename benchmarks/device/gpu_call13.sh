@@ -8,11 +8,11 @@
 # packed instead of being killed mid-piece.
 start=$SECONDS
 left() { echo $(( ${CALL_S:-580} - (SECONDS - start) )); }
-BUDGET_S=${BUDGET_S:-400} bash benchmarks/gpu_call12.sh
-source benchmarks/gpu_setup.sh
+BUDGET_S=${BUDGET_S:-400} bash benchmarks/device/gpu_call12.sh
+source benchmarks/device/gpu_setup.sh
 t=$(left); [ "$t" -gt 150 ] && t=150
 if [ "$t" -gt 20 ]; then
-  name=$(bash benchmarks/gpu_run_name.sh)
+  name=$(bash benchmarks/device/gpu_run_name.sh)
   timeout "$t" python3 -m beag_jax.cli eval "runs/$name" --coverage --trajectories 2>&1 | grep -v -i warn | tail -3
   pack_run "$name"
 fi

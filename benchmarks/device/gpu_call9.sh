@@ -3,7 +3,7 @@
 # as it is measured, so a call cut short keeps what it got): env-step rows at 4096 envs for
 # the ant without walls (the walls ratio) and Reacher3D-wall, AntMaze-U at 16384 envs, then
 # the other mazes at 4096.
-source benchmarks/gpu_setup.sh
+source benchmarks/device/gpu_setup.sh
 env_row 80 --envs antmaze-u --batches 4096 --plain
 env_row 55 --envs reacher3d-wall --batches 4096
 env_row 75 --envs antmaze-u --batches 16384

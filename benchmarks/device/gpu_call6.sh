@@ -3,7 +3,7 @@
 # rows at 1024 nodes (1 and 4 sweeps per convergence test), learner rows as training runs them
 # (run_updates) and as plain traced steps, ant env rows at 4096 envs in RK4 and Euler, then one
 # end-to-end AntMaze-U epoch at 8 seeds x 40 envs x 1 update per env step with time shares.
-source benchmarks/gpu_setup.sh
+source benchmarks/device/gpu_setup.sh
 planner_and_learner_rows
 for integ in RK4 Euler; do
   timeout 40 python3 benchmarks/bench_env_step.py --envs antmaze-u --batches 4096 --steps 10 --integrator $integ --out $R 2>&1 | grep '^{' | cut -c 230-420

@@ -4,7 +4,7 @@
 # and without walls, then 1 and 1024 envs), then issue 5's end-to-end AntMaze-U row with time
 # shares at 8 seeds x 128 envs (gpu_call14's first row without its 1-seed half). Timeouts sum
 # to 415 s; each row is written as measured.
-source benchmarks/gpu_setup.sh
+source benchmarks/device/gpu_setup.sh
 learner_row 70 --seeds 8 64 --schedule static
 env_row 55 --envs antmaze-u --batches 4096 --plain
 env_row 60 --envs antmaze-u --batches 1 1024

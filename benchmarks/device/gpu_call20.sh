@@ -5,7 +5,7 @@
 # collision, constraint rows, velocity, actuation/acceleration, solver) on a mid-rollout batch,
 # beside a whole forward pass, a substep and an env step; with and without walls, with Euler,
 # and for Reacher3D-wall.
-source benchmarks/gpu_setup.sh
+source benchmarks/device/gpu_setup.sh
 parts() {  # seconds, then bench_physics_parts arguments
   local t=$1; shift
   timeout "$t" python3 benchmarks/bench_physics_parts.py --out $R "$@" 2>&1 | grep '^{' | cut -c 300-900
