@@ -436,15 +436,35 @@ def _adopt_orphaned_entries(where: str) -> None:
                     pass
 
 
+COMMANDS = {
+    "train": (_train, "train BEAG, seeds vmapped, into a run directory (--resume continues one)"),
+    "sweep": (_sweep, "a grid of config values x seeds, one run directory each, a summary.csv"),
+    "eval": (_eval, "evaluate a run's last checkpoint (--coverage: success per tile, "
+                    "--trajectories: the episodes)"),
+    "plot": (_plot, "redraw a run's plots, or --compare several runs' learning curves"),
+}
+
+
+def _usage() -> str:
+    width = max(map(len, COMMANDS))
+    lines = [f"usage: beag {{{','.join(COMMANDS)}}} [--help]", "", "commands:"]
+    lines += [f"  {name:<{width}}  {text}" for name, (_, text) in COMMANDS.items()]
+    return "\n".join(lines + ["", "`beag COMMAND --help` lists a command's options."])
+
+
 def main(argv=None):
     argv = sys.argv[1:] if argv is None else list(argv)
-    cmds = {"train": _train, "sweep": _sweep, "eval": _eval, "plot": _plot}
-    if not argv or argv[0] not in cmds:
-        print("usage: beag {train,sweep,eval,plot} [--help]", file=sys.stderr)
+    if argv[:1] in (["-h"], ["--help"]):
+        print(_usage())
+        return
+    if not argv or argv[0] not in COMMANDS:
+        said = f"unknown command {argv[0]!r}; allowed: {', '.join(COMMANDS)}" if argv else \
+            "no command given"
+        print(f"beag: {said}\n\n{_usage()}", file=sys.stderr)
         raise SystemExit(2)
     if argv[0] != "plot":
         use_compilation_cache()
-    cmds[argv[0]](argv[1:])
+    COMMANDS[argv[0]][0](argv[1:])
 
 
 if __name__ == "__main__":

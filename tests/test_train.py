@@ -534,6 +534,18 @@ def test_cli_train_writes_config_metrics_and_plots(tmp_path, capsys, monkeypatch
         _cli_refuses([cmd, str(tmp_path)], "no config.json there", capsys, monkeypatch)
 
 
+def test_cli_lists_its_commands_and_refuses_an_unknown_one(capsys, monkeypatch):
+    from beag_jax import cli
+
+    cli.main(["--help"])
+    said = capsys.readouterr().out
+    for name in ("train", "sweep", "eval", "plot"):
+        assert f"\n  {name} " in said, said
+    _cli_refuses(["trian"], "unknown command 'trian'; allowed: train, sweep, eval, plot",
+                 capsys, monkeypatch)
+    _cli_refuses([], "no command given", capsys, monkeypatch)
+
+
 def _cli_refuses(argv, says, capsys, monkeypatch):
     """`beag ARGV` exits non-zero, its message (SystemExit's or argparse's on stderr) saying
     `says`; run in this process, its compilation-cache setup left out (the suite's is set)."""
