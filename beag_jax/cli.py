@@ -34,9 +34,12 @@ class TrainArgs:
     """Continue the run in this directory from its last checkpoint; only --max-epochs,
     --time-budget-s and --checkpoint-every may be given with it."""
     base_seed: int = 0
+    """Seed i trains with key fold_in(key(base_seed), i): another base seed, other seeds."""
     max_epochs: int | None = None
     """Stop after this many epochs in this invocation (resume later)."""
     checkpoint_every: int = 5
+    """Checkpoint the whole training state every this many epochs, at the last one and on
+    any stop (time budget, SIGTERM, a NaN)."""
     no_checkpoints: bool = False
     """Write no checkpoints (e.g. when the replay buffer is too large to save every run)."""
     time_budget_s: float | None = None
