@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import dataclasses
+import functools
 import json
 import os
 import signal
@@ -31,8 +32,8 @@ class TrainArgs:
     out: str = "runs/default"
     """Run directory (config.json, metrics, plots, checkpoints)."""
     resume: str | None = None
-    """Continue the run in this directory from its last checkpoint; only --max-epochs,
-    --time-budget-s and --checkpoint-every may be given with it."""
+    """Continue the run in this directory from its last checkpoint; the only flags that may go
+    with it are --max-epochs, --time-budget-s and --checkpoint-every."""
     base_seed: int = 0
     """Seed i trains with key fold_in(key(base_seed), i): another base seed, other seeds."""
     max_epochs: int | None = None
@@ -46,8 +47,8 @@ class TrainArgs:
     """Stop (checkpointed, resumable) before an epoch that would end past this many seconds."""
     distributed: bool = False
     """Join JAX's distributed runtime (one process per host; see README 'Sweeps'). Coordinator
-    and ranks come from the three flags below, else JAX_COORDINATOR_ADDRESS / BEAG_NUM_PROCESSES
-    / BEAG_PROCESS_ID, else JAX's cluster detection (SLURM, Open MPI)."""
+    and ranks come from the three flags below, else JAX_COORDINATOR_ADDRESS, BEAG_NUM_PROCESSES
+    and BEAG_PROCESS_ID, else JAX's cluster detection (SLURM, Open MPI)."""
     coordinator_address: str | None = None
     """HOST:PORT of process 0's coordinator (implies --distributed)."""
     num_processes: int | None = None
@@ -65,6 +66,26 @@ class SweepArgs(TrainArgs):
 
     grid: Annotated[tuple[str, ...], tyro.conf.UseAppendAction] = ()
     """FIELD=V1,V2,... (repeatable); FIELD is a TrainConfig path such as tau_n or graph.delta0."""
+
+
+def _dedent_field_docstrings() -> None:
+    """Help texts read as paragraphs. tyro 1.0.17 joins a field docstring's lines before it
+    dedents them, and keeps a line break before every line not starting with a letter (its
+    rule for lists), so each indented continuation line of a field's docstring started a new
+    line in `--help`. Its docstring source is given dedented text instead; the rest of tyro's
+    help handling is unchanged."""
+    from tyro import _docstrings, _strings
+
+    parse = _docstrings.parse_docstring_from_object
+    if getattr(parse, "dedents", False):
+        return
+
+    @functools.lru_cache(maxsize=1024)
+    def dedented(obj):
+        return {name: _strings.dedent(doc) for name, doc in parse(obj).items()}
+
+    dedented.dedents = True
+    _docstrings.parse_docstring_from_object = dedented
 
 
 def _distributed_flags(p: argparse.ArgumentParser) -> None:
@@ -102,6 +123,7 @@ def _prelude(argv, cls, prog):
         raise SystemExit(f"--preset {known.preset!r}: allowed: {', '.join(PRESETS)}")
     default = cls(env=known.env, preset=known.preset,
                   config=get_preset(known.preset, known.env, envs.make(known.env)))
+    _dedent_field_docstrings()
     args = tyro.cli(cls, default=default, args=argv, prog=prog)
     if args.config.env != known.env:  # the preset's per-env defaults came from --env
         raise SystemExit(f"--config.env {args.config.env!r} differs from --env {known.env!r}: "

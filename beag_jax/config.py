@@ -86,11 +86,11 @@ class TrainConfig:
     """'critic' (Eq. 4, the paper), 'euclidean' or 'constant' (released)."""
     constant_weight: float = 2.0
     weight_refresh_steps: int = 50
-    """Edge weights are recomputed and pending refinements applied every this many steps
-    (a divisor of T is used: gcd(T, this))."""
+    """Edge weights are recomputed and pending refinements applied every this many steps; a
+    divisor of T is used: gcd(T, this)."""
     refine_trigger: str = "path"
-    """'path': refine when no path avoids V_u (the paper); 'released': the released expand()
-    (refine every failed node when no untried node borders a reached one)."""
+    """'path': refine when no path avoids V_u (the paper); 'released': the released
+    expand(), which refines every failed node when no untried node borders a reached one."""
     max_replans_per_step: int = 16
     """At most this many envs of a seed get a new FindPath in one vector step (timeouts before
     envs sitting at g); every env plans at episode start. Bounds the planner's cost per step."""

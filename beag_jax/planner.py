@@ -42,9 +42,9 @@ class PlannerConfig:
     """Waypoint slots; a longer path keeps its first `max_path_len` nodes (the agent replans
     when it runs out)."""
     attach_rule: str = "interval"
-    """'interval': phi(s) links to nodes v with ||phi(s) - v||_inf <= delta_v, g from nodes with
-    ||v - g||_inf <= delta_v (Definition 5.3's ||g0 - g1||_inf <= delta), weights from the
-    distance function, plus a direct phi(s) -> g edge when ||phi(s) - g||_inf <= delta0.
+    """'interval': phi(s) links to nodes v with ||phi(s) - v||_inf <= delta_v, g from nodes
+    v with ||v - g||_inf <= delta_v (Definition 5.3's ||g0 - g1||_inf <= delta), weights from
+    the distance function, plus a direct phi(s) -> g edge when ||phi(s) - g||_inf <= delta0.
     'radius': the released code, Euclidean radius `attach_radius`, weight `attach_weight`."""
     attach_radius: float = 2.0
     attach_weight: float = 1.0
@@ -65,9 +65,9 @@ class PlannerConfig:
     where each test is a device-to-host round trip (see benchmarks/bench_planner.py)."""
 
     dense_slots: int | None = None
-    """Bellman-Ford reads this many edge slots of every node, plus all slots of up to
-    `wide_rows` nodes that use more (refined nodes); a speed layout only, never a change in the
-    answer (see `graph.costs_to_go`). None = 3^K - 1, a full L_inf grid row."""
+    """Bellman-Ford reads this many edge slots of every node, plus all slots of the nodes that
+    use more (refined nodes, at most `wide_rows` of them); a speed layout only, never a change
+    in the answer (see `graph.costs_to_go`). None = 3^K - 1, a full L_inf grid row."""
     wide_rows: int | None = None
     """See `dense_slots`. None = max_nodes // 8. If more nodes are wide, plain sweeps finish."""
 

@@ -546,6 +546,37 @@ def test_cli_lists_its_commands_and_refuses_an_unknown_one(capsys, monkeypatch):
     _cli_refuses([], "no command given", capsys, monkeypatch)
 
 
+def test_cli_help_texts_read_as_paragraphs():
+    """`beag train --help` shows each field's docstring as one paragraph: a line break only
+    before a list item naming an allowed value ('axis': ...). Checks the docstrings and the
+    tyro workaround (`cli._dedent_field_docstrings`) together, on every field shown."""
+    from tyro import _docstrings
+
+    from beag_jax import cli
+
+    cli._dedent_field_docstrings()
+    seen, shown = set(), 0
+
+    def walk(cls):
+        nonlocal shown
+        if cls in seen:
+            return
+        seen.add(cls)
+        for f in dataclasses.fields(cls):
+            text = _docstrings.get_field_docstring(cls, f.name, ())
+            if text:
+                shown += 1
+                for line in text.split("\n")[1:]:
+                    assert line.startswith("'"), (cls.__name__, f.name, text)
+            default = f.default_factory() if f.default_factory is not dataclasses.MISSING \
+                else f.default
+            if dataclasses.is_dataclass(default):
+                walk(type(default))
+
+    walk(cli.SweepArgs)
+    assert shown > 60, shown
+
+
 def _cli_refuses(argv, says, capsys, monkeypatch):
     """`beag ARGV` exits non-zero, its message (SystemExit's or argparse's on stderr) saying
     `says`; run in this process, its compilation-cache setup left out (the suite's is set)."""
