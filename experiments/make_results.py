@@ -593,7 +593,8 @@ def sweep_table(summary: str, sweep_dir: str) -> str:
            "| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
     for r in rows:
         out.append("| " + " | ".join(
-            f"{float(r[c]):.2f}" if c.startswith(("eval_success", "wall_s")) and r[c] else r[c]
+            f"{float(r[c]):.2f}" if c.startswith(("eval_success", "wall_s", "graph_")) and r[c]
+            else r[c]
             for c in cols) + " |")
     return "\n".join(out)
 
