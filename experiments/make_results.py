@@ -104,6 +104,39 @@ def read_run(run_dir: str) -> Run:
                [steps_to(rows, s) for s in meta["seeds"]])
 
 
+def steady_epoch_seconds(rows: list[dict]) -> tuple[list[float], list[float]]:
+    """Seconds each epoch took, from its rows' time/process_s, but for the first epoch of each
+    process (compiling, or restoring a checkpoint): (epochs that ended with the evaluation,
+    epochs that did not)."""
+    seed = rows[0]["seed"]
+    at = {r["epoch"]: (r.get("time/process_s"), "eval/success" in r)
+          for r in rows if r["seed"] == seed}
+    evaluated, plain = [], []
+    for epoch, (t, did_eval) in sorted(at.items()):
+        before = at.get(epoch - 1, (None, False))[0]
+        if t is not None and before is not None and t > before:  # the same process
+            (evaluated if did_eval else plain).append(t - before)
+    return evaluated, plain
+
+
+def _speed_lines(info: dict, rows: list[dict], total: int) -> list[str]:
+    """Steady-state speed: epochs after each process's first, from the metrics where they
+    carry time/process_s (every process's epochs), else from run_info's epoch_s (the last
+    process's)."""
+    evaluated, plain = steady_epoch_seconds(rows)
+    if not evaluated and not plain:
+        evaluated = info.get("epoch_s", [])[1:]
+    if not evaluated and not plain:
+        return []
+    steady = float(np.median(plain or evaluated))
+    line = (f"- speed after compilation: {steady:.1f} s per epoch of {total:,} env steps "
+            f"summed over seeds = {total / steady:,.0f} env steps/s")
+    if plain and evaluated:
+        line += (f" (median of {len(plain)} epochs without the evaluation; the "
+                 f"{len(evaluated)} with it took {float(np.median(evaluated)):.1f} s)")
+    return [line]
+
+
 def summarize(run_dir: str) -> str:
     meta, info, rows, last_epoch, steps, final, to09 = read_run(run_dir)
     cfg = meta["config"]
@@ -150,11 +183,7 @@ def summarize(run_dir: str) -> str:
         f"{np.mean([r['graph/reached_nodes'] for r in last]):.0f} reached, "
         f"{np.mean([r['graph/refinements'] for r in last]):.1f} refinements",
     ]
-    if len(info.get("epoch_s", [])) > 1:  # steady-state speed: epochs after the compiling one
-        steady = float(np.median(info["epoch_s"][1:]))
-        total = info["steps_per_epoch_per_seed"] * len(meta["seeds"])
-        lines.append(f"- speed after compilation: {steady:.1f} s per epoch of {total:,} env steps "
-                     f"summed over seeds = {total / steady:,.0f} env steps/s")
+    lines += _speed_lines(info, rows, info["steps_per_epoch_per_seed"] * len(meta["seeds"]))
     if info.get("git_sha"):
         lines.append(f"- commit: {info['git_sha']}")
     if info.get("stopped_early_reason"):
