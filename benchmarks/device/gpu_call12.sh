@@ -7,8 +7,11 @@
 # last one a call allows (an evaluation was about a fifth of an epoch on the H200, share_eval
 # 0.207), so the 12 epochs need about 50 s less. UPE (default 0.5) sets the updates per env
 # step: UPE=1 is the released replay ratio (one gradient step per env step), its run named
-# antmaze_u_1m_upe1. Into $OUT/<run name>.tar.gz.
+# antmaze_u_1m_upe1. EVAL_EVERY (default 2) sets how often it evaluates (the evaluation never
+# changes training, so the run learns the same), BASE_SEED (default 0) which seeds it trains
+# (the run's name gets _base<BASE_SEED>). Into $OUT/<run name>.tar.gz.
 name=$(bash benchmarks/device/gpu_run_name.sh)
 bash experiments/gpu_train_resumable.sh "$name" antmaze-u "${BUDGET_S:-480}" \
-  --seeds 5 --config.num-envs 128 --config.updates-per-env-step "${UPE:-0.5}" \
-  --config.episodes-per-epoch 128 --config.eval-every 2
+  --seeds 5 --base-seed "${BASE_SEED:-0}" --config.num-envs 128 \
+  --config.updates-per-env-step "${UPE:-0.5}" --config.episodes-per-epoch 128 \
+  --config.eval-every "${EVAL_EVERY:-2}"
