@@ -156,7 +156,10 @@ def summarize(run_dir: str) -> str:
         f"- card: {card}, seeds: {len(meta['seeds'])} at once, "
         f"env steps per seed: {steps:,} of the {cfg['total_env_steps']:,} budget "
         f"({last_epoch} epochs), wall-clock: {_wall_text(info, clock, last_epoch)} "
-        f"(first epoch incl. compile {info['first_epoch_s_incl_compile']:.0f} s)",
+        + (f"(the last process's first epoch, incl. restoring the checkpoint and compiling or "
+           f"loading the programs: {info['first_epoch_s_incl_compile']:.0f} s)"
+           if info.get("resumed") else
+           f"(first epoch incl. compile {info['first_epoch_s_incl_compile']:.0f} s)"),
         f"- settings (config.json): num_envs {cfg['num_envs']}, "
         f"updates/env step {cfg['updates_per_env_step']}, batch {cfg['batch_size']}, "
         f"tau_t {cfg['tau_t']}, {_graph_text(cfg)}, "
