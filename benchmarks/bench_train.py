@@ -3,7 +3,11 @@ physics, learner and planner, compile time and peak device memory.
 
 Shares are measured by ablation on the same config: the evaluation alone, the epoch with the
 learner off (updates_per_env_step = 0) and a physics-only rollout of the same number of env
-steps. The row without shares is printed first, so a time-boxed call keeps it.
+steps. Each is timed apart, so they need not add up: `share_planner_and_rest` is what the
+learner-off epoch has left after physics and the evaluation, kept signed (a negative value
+says the standalone rollout or evaluation ran slower than inside the epoch, not that the
+planner is free), and `share_physics` is the standalone rollout's time as measured. The row
+without shares is printed first, so a time-boxed call keeps it.
 
     python benchmarks/bench_train.py --env antmaze-u --seeds 1 8 --out benchmarks/rows.jsonl
 """
@@ -94,8 +98,8 @@ def main():
             _, phys_run, _ = bench_env(env, s * a.num_envs, t_len)
             phys = phys_run * (steps / (a.num_envs * t_len))
             fields.update(share_learner=round(max(run - run_nl, 0) / run, 3),
-                          share_physics=round(min(phys, run_nl) / run, 3),
-                          share_planner_and_rest=round(max(run_nl - phys - eval_run, 0) / run, 3))
+                          share_physics=round(phys / run, 3),
+                          share_planner_and_rest=round((run_nl - phys - eval_run) / run, 3))
             rows.append(row("train_epoch", **fields))
             emit(rows[-1:], a.out)
 

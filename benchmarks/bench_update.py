@@ -37,15 +37,29 @@ def fake_batch(key, n, env):
                       -jnp.ones(n))
 
 
+def _seconds(fn, *args) -> float:
+    t0 = time.perf_counter()
+    jax.block_until_ready(fn(*args))
+    return time.perf_counter() - t0
+
+
 def matmul_rate(dtype=jnp.float32, sizes=(1024, 2048, 4096)) -> tuple[float, int]:
     """The best dense square matmul rate over `sizes`, and the size that gave it. One size
     is not enough: on this project's 2-core CPU a 4096^3 matmul ran at half the rate of a
-    1024^3 one (cache), which put an update above "100% of the matmul rate"."""
+    1024^3 one (cache), which put an update above "100% of the matmul rate". A GPU matmul
+    takes well under a millisecond, so one call per timing mostly times its dispatch: each
+    timing chains enough matmuls in one program to take about 20 ms, and the fastest of five
+    timings counts (a peak is a best case)."""
     best = (0.0, 0)
     for n in sizes:
-        x = jnp.ones((n, n), dtype) * 0.5
-        _, run, _ = timed(jax.jit(lambda a: a @ a), x, repeats=5)
-        best = max(best, (2 * n**3 / run, n))
+        x = (jax.random.normal(jax.random.PRNGKey(0), (n, n)) / n**0.5).astype(dtype)
+        _, once, _ = timed(jax.jit(lambda a: a @ a), x, repeats=3)
+        chain = max(1, min(64, int(0.02 / once)))
+        # y @ a keeps y's scale (a is about orthogonal), so no chain overflows.
+        fn = jax.jit(lambda a, c=chain: jax.lax.fori_loop(0, c, lambda _, y: y @ a, a))
+        jax.block_until_ready(fn(x))
+        fastest = min(_seconds(fn, x) for _ in range(5))
+        best = max(best, (2 * n**3 * chain / fastest, n))
     return best
 
 

@@ -325,6 +325,24 @@ TIMING = ("timing: 'calls' = the two interleaved call by call, cold caches inclu
           "(jax_cpu_enable_async_dispatch=False)")
 
 
+def card_matmul_fraction(rows: list[dict]) -> None:
+    """Adds `fraction_of_card_matmul` to every GPU learner row: its achieved rate over the best
+    matmul rate any row measured on that card in that dtype. Each row's own reference is one
+    timing right after it, and on a GPU one timing can come out low (session 27's H200 64-seed
+    row: 122 TFLOP/s, against 269 the session before), which would put the row near "50% of the
+    matmul rate". A card's peak does not drift the way the shared CPU's does, so on a GPU the
+    card's best is the fairer denominator; CPU rows keep their own (`fraction_of_matmul`)."""
+    best: dict[tuple, float] = {}
+    learner = [r for r in rows if r["name"] == "agent_update" and r.get("matmul_tflops_f32")
+               and not r["device_kind"].startswith("cpu")]
+    for r in learner:
+        k = (r["device_kind"], r.get("dtype", "float32"))
+        best[k] = max(best.get(k, 0.0), r["matmul_tflops_f32"])
+    for r in learner:
+        r["fraction_of_card_matmul"] = round(
+            r["achieved_tflops"] / best[(r["device_kind"], r.get("dtype", "float32"))], 3)
+
+
 def benchmark_tables() -> tuple[list[str], list[str]]:
     """Benchmark rows (benchmarks/rows*.jsonl), card named per row: the targets table (for the
     README) and every table (for SPEED_FILE)."""
@@ -336,6 +354,7 @@ def benchmark_tables() -> tuple[list[str], list[str]]:
     for r in rows:  # JAX's dispatch mode is a CPU setting
         if not r["device_kind"].startswith("cpu"):
             r["dispatch"] = "-"
+    card_matmul_fraction(rows)
     out = []
 
     # Rows written before a column existed ran what that column's default names.
@@ -394,11 +413,12 @@ def benchmark_tables() -> tuple[list[str], list[str]]:
     table("Learner update (batch 1024, 3x256 nets; matmul_tflops_f32 is the best square "
           "matmul rate, of size matmul_n, timed in the row's dtype, the rate "
           "fraction_of_matmul divides by; rows before matmul_n timed 4096^3 only, at the "
-          "default precision):", "agent_update",
-          ["seeds", "precision", "dtype", "schedule"],
+          "default precision; fraction_of_card_matmul, GPU rows only, divides by the best "
+          "rate any row measured on that card in that dtype, the fraction the targets use):",
+          "agent_update", ["seeds", "precision", "dtype", "schedule"],
           ["updates_per_s", "seed_updates_per_s", "kernels_per_update", "flops_per_update",
-           "fraction_of_matmul", "matmul_tflops_f32", "matmul_n"],
-          missing={"matmul_n": 4096})
+           "fraction_of_matmul", "fraction_of_card_matmul", "matmul_tflops_f32", "matmul_n"],
+          missing={"matmul_n": 4096, "fraction_of_card_matmul": "-"})
     table("Released-style PyTorch update on the same CPU (timing 'blocks': the 1-seed JAX "
           "update and PyTorch in 5 alternating blocks, medians):",
           "agent_update_torch_released", ["threads"],
@@ -530,7 +550,8 @@ TARGETS = [
            lambda r: r["updates_per_s"], True, 250.0, ["precision", "dtype", "schedule"]),
     Target("4", "one H100: >= 40% of the measured matmul rate, 64 seeds", "H100",
            lambda rows: [r for r in rows if r["name"] == "agent_update" and r["seeds"] == 64],
-           lambda r: r["fraction_of_matmul"], True, 0.4, ["precision", "dtype", "schedule"]),
+           lambda r: r.get("fraction_of_card_matmul", r["fraction_of_matmul"]), True, 0.4,
+           ["precision", "dtype", "schedule"]),
     Target("5", "one H100: end to end >= 20K env steps/s summed over 8+ seeds", "H100",
            lambda rows: [r for r in rows if r["name"] == "train_epoch" and r["seeds"] >= 8
                          and r["env"].startswith("antmaze")],
