@@ -248,19 +248,23 @@ def coverage_figure(run_dir: str, walls: np.ndarray | None = None,
     return out
 
 
-def trajectories_figure(run_dir: str, walls: np.ndarray | None = None, max_seeds: int = 4,
+def trajectories_figure(run_dir: str, walls: np.ndarray | None = None, max_seeds: int = 8,
                         out: str | None = None) -> str | None:
     """The evaluation episodes of RUN_DIR/trajectories.npz (`beag eval --trajectories`), one
-    panel per seed (the first `max_seeds`): that seed's graph, each episode's path of phi(s)
-    (green: a success by the env's rule, red: not), the waypoints it chased, the goal with
-    its success radius. None when there is no trajectories.npz."""
+    panel per seed (the first `max_seeds`, four to a row): that seed's graph, each episode's
+    path of phi(s) (green: a success by the env's rule, red: not), the waypoints it chased,
+    the goal with its success radius. None when there is no trajectories.npz."""
     path = os.path.join(run_dir, "trajectories.npz")
     if not os.path.exists(path):
         return None
     rec = dict(np.load(path))
     seeds = rec["seeds"][:max_seeds]
-    fig, axes = plt.subplots(1, len(seeds), figsize=(3.6 * len(seeds), 3.8), squeeze=False)
-    for i, (ax, seed) in enumerate(zip(axes[0], seeds, strict=True)):
+    cols = min(len(seeds), 4)
+    rows = -(-len(seeds) // cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(3.6 * cols, 3.8 * rows), squeeze=False)
+    for ax in axes.flat[len(seeds):]:
+        ax.set_axis_off()
+    for i, (ax, seed) in enumerate(zip(axes.flat[:len(seeds)], seeds, strict=True)):
         snap = {k[len("graph_"):]: v[i] for k, v in rec.items() if k.startswith("graph_")}
         draw_graph(ax, snap, walls)
         for e in range(rec["trajectory"].shape[2]):

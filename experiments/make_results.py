@@ -184,7 +184,9 @@ def summarize(run_dir: str) -> str:
         f"- graph at the end (seed mean): {np.mean([r['graph/nodes'] for r in last]):.0f} "
         f"nodes, {np.mean([r['graph/cut'] for r in last]):.0f} cut, "
         f"{np.mean([r['graph/reached_nodes'] for r in last]):.0f} reached, "
-        f"{np.mean([r['graph/refinements'] for r in last]):.1f} refinements",
+        f"{np.mean([r['graph/refinements'] for r in last]):.1f} refinements (per seed: "
+        + ", ".join(f"{r['graph/refinements']:.0f}" for r in sorted(last, key=lambda r: r["seed"]))
+        + ")",
     ]
     lines += _speed_lines(info, rows, info["steps_per_epoch_per_seed"] * len(meta["seeds"]))
     if info.get("git_sha"):
