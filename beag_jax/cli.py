@@ -329,11 +329,22 @@ def _plot(argv):
                    "per seed, or wall-clock seconds")
     p.add_argument("--key", default="eval/success",
                    help="--compare's metric (default eval/success; e.g. eval/success_strict)")
+    p.add_argument("--seed", type=int, default=None,
+                   help="also draw this seed's graph and subgoal attempts, into "
+                   "graph_seed<S>.png and attempts_seed<S>.png (graph.png and attempts.png "
+                   "draw the run's first seed)")
     a = p.parse_args(argv)
     for d in a.run_dirs:
         _check_run_dir(p, d)
     if a.compare is None and (a.x != "env_steps" or a.key != "eval/success"):
         p.error("--x and --key go with --compare")
+    if a.seed is not None:
+        if a.compare is not None:
+            p.error("--seed draws one run's graphs; it does not go with --compare")
+        for d in a.run_dirs:
+            seeds = json.load(open(os.path.join(d, "config.json"))).get("seeds", [])
+            if a.seed not in seeds:
+                p.error(f"--seed {a.seed}: {d} trained seeds {seeds}")
     from beag_jax import plots
     from beag_jax.run import config_from_dict, make_env
 
@@ -346,8 +357,11 @@ def _plot(argv):
     for d in a.run_dirs:
         meta = json.load(open(os.path.join(d, "config.json")))
         env = make_env(config_from_dict(meta["config"]))
-        print("\n".join(plots.plot_run(d, getattr(getattr(env, "layout", None), "walls_array",
-                                                   None))))
+        walls = getattr(getattr(env, "layout", None), "walls_array", None)
+        try:
+            print("\n".join(plots.plot_run(d, walls, a.seed)))
+        except ValueError as err:  # graph snapshots that hold the first seed only
+            p.error(str(err))
 
 
 def _parse_point(p: argparse.ArgumentParser, text: str) -> list[float]:

@@ -6,7 +6,7 @@ synchronised: the global seed list is cut into contiguous blocks, process p trai
 its local devices (sharded over them as in a one-process run) and writes only its own
 `RUN_DIR/process_PPP/` (metrics, graphs, checkpoints). At the end the processes meet at a
 barrier of the distributed runtime and process 0 writes the merged view of every seed into
-`RUN_DIR` itself (metrics.jsonl/csv, graphs of the first seed, sweep.json, plots). Seed i uses
+`RUN_DIR` itself (metrics.jsonl/csv, every seed's graphs, sweep.json, plots). Seed i uses
 key fold_in(key(base_seed), i) wherever it runs, so its result does not depend on the number of
 processes or devices (up to float reassociation across batch sizes; tests/test_distributed.py).
 
@@ -25,9 +25,9 @@ from __future__ import annotations
 import itertools
 import json
 import os
-import shutil
 
 import jax
+import numpy as np
 
 _barrier_ids = itertools.count()
 
@@ -87,6 +87,23 @@ def barrier(name: str, timeout_s: float = 24 * 3600) -> None:
     client.wait_at_barrier(f"beag-{name}-{next(_barrier_ids)}", int(timeout_s * 1000))
 
 
+def _merge_graph_snapshots(run_dir: str, num_processes: int) -> None:
+    """RUN_DIR/graphs/epoch_EEEE.npz with every process's seeds (each process's snapshot holds
+    its own), rows in seed order, for each epoch that process 0 snapshotted."""
+    first = os.path.join(process_dir(run_dir, 0), "graphs")
+    if not os.path.isdir(first):
+        return
+    os.makedirs(os.path.join(run_dir, "graphs"), exist_ok=True)
+    for name in sorted(os.listdir(first)):
+        parts = [dict(np.load(path)) for p in range(num_processes)
+                 if os.path.exists(path := os.path.join(process_dir(run_dir, p), "graphs", name))]
+        order = np.argsort(np.concatenate([q["seeds"] for q in parts]), kind="stable")
+        merged = {k: np.concatenate([q[k] for q in parts])[order]
+                  for k in parts[0] if k != "epoch"}
+        np.savez_compressed(os.path.join(run_dir, "graphs", name), **merged,
+                            epoch=parts[0]["epoch"])
+
+
 def merge(run_dir: str, num_processes: int) -> list[dict]:
     """Write RUN_DIR's merged view of every process's seeds; returns the merged rows."""
     from beag_jax.logs import read_rows, write_rows
@@ -101,9 +118,7 @@ def merge(run_dir: str, num_processes: int) -> list[dict]:
                 infos.append({"process_id": p, **json.load(f)})
     rows.sort(key=lambda r: (r["epoch"], r["seed"]))
     write_rows(run_dir, rows)
-    graphs = os.path.join(process_dir(run_dir, 0), "graphs")
-    if os.path.isdir(graphs):  # the sweep's first seed, as in a one-process run
-        shutil.copytree(graphs, os.path.join(run_dir, "graphs"), dirs_exist_ok=True)
+    _merge_graph_snapshots(run_dir, num_processes)
     with open(os.path.join(run_dir, "run_info.json"), "w") as f:
         json.dump({"num_processes": num_processes, "processes": infos,
                    "wall_s": max((i["wall_s"] for i in infos), default=0.0)}, f, indent=2)

@@ -17,7 +17,7 @@ import numpy as np
 
 from beag_jax import checkpoint
 from beag_jax.config import TrainConfig
-from beag_jax.run import check_distance_fn, config_from_dict, graph_snapshot, make_env, seed_keys
+from beag_jax.run import check_distance_fn, config_from_dict, graph_snapshots, make_env, seed_keys
 from beag_jax.train import Trainer, TrainState, make_train
 
 
@@ -179,13 +179,13 @@ def trajectories_run(run_dir: str, make_distance_fn=None, goals=None) -> list[st
         return {**run.trainer.evaluate_goals(ts, goals, trajectory=True), "goal": goals}
 
     out = jax.device_get(jax.jit(jax.vmap(episodes))(run.state))
-    graphs = [graph_snapshot(run.state, i) for i in range(len(run.seeds))]
+    graphs = graph_snapshots(run.state)
     path = os.path.join(run_dir, "trajectories.npz")
     np.savez_compressed(
         path, seeds=np.asarray(run.seeds), epoch=run.epoch, env_steps=run.env_steps,
         env=run.env.name, success_threshold=run.env.eval_success_threshold,
         **{k: out[k] for k in ("trajectory", "target", "goal", "success", "final_dist")},
-        **{f"graph_{k}": np.stack([g[k] for g in graphs]) for k in graphs[0]})
+        **{f"graph_{k}": v for k, v in graphs.items()})
     from beag_jax.plots import trajectories_figure
 
     layout = getattr(run.env, "layout", None)

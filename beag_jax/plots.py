@@ -163,8 +163,36 @@ def draw_graph(ax, snap: dict, walls: np.ndarray | None, title: str = ""):
     _label_axes(ax, snap["pos"].shape[1])
 
 
-def graph_figure(run_dir: str, walls: np.ndarray | None = None, out: str | None = None):
-    files = sorted(glob.glob(os.path.join(run_dir, "graphs", "epoch_*.npz")))
+def load_graph_snapshot(path: str, seed: int | None = None) -> dict:
+    """One seed's graph from a graphs/epoch_EEEE.npz (`run.save_graph_snapshot`): `seed`
+    (default: the file's first) picked from the seeds it holds. Files written before
+    snapshots held every seed hold the run's first seed only."""
+    snap = dict(np.load(path))
+    if "seeds" not in snap:  # one seed, no seed axis
+        if seed is not None:
+            raise ValueError(f"seed={seed}: {path} holds only the run's first seed (written "
+                             "before graph snapshots kept every seed)")
+        return snap
+    seeds = [int(s) for s in snap.pop("seeds")]
+    if seed is not None and seed not in seeds:
+        raise ValueError(f"seed={seed}: {path} holds seeds {seeds}")
+    i = 0 if seed is None else seeds.index(seed)
+    epoch = snap.pop("epoch")
+    return {**{k: v[i] for k, v in snap.items()}, "epoch": epoch, "seed": seeds[i]}
+
+
+def _graph_files(run_dir: str) -> list[str]:
+    return sorted(glob.glob(os.path.join(run_dir, "graphs", "epoch_*.npz")))
+
+
+def _seed_text(snap: dict) -> str:
+    return f"seed {int(snap['seed'])}, " if "seed" in snap else ""
+
+
+def graph_figure(run_dir: str, walls: np.ndarray | None = None, out: str | None = None,
+                 seed: int | None = None):
+    """graph.png: one seed's graph (default the run's first) at up to 4 epochs."""
+    files = _graph_files(run_dir)
     if not files:
         return None
     pick = files if len(files) <= 4 else [files[i] for i in np.linspace(0, len(files) - 1, 4)
@@ -172,8 +200,8 @@ def graph_figure(run_dir: str, walls: np.ndarray | None = None, out: str | None 
     fig, axes = plt.subplots(1, len(pick), figsize=(3.2 * len(pick), 3.4))
     axes = np.atleast_1d(axes)
     for ax, f in zip(axes, pick, strict=True):
-        snap = dict(np.load(f))
-        draw_graph(ax, snap, walls, f"epoch {int(snap['epoch'])}, "
+        snap = load_graph_snapshot(f, seed)
+        draw_graph(ax, snap, walls, f"{_seed_text(snap)}epoch {int(snap['epoch'])}, "
                    f"{int(snap['env_steps'])} steps, {int(snap['num_nodes'])} nodes")
     axes[0].legend(fontsize=7, loc="upper right")
     fig.tight_layout()
@@ -183,11 +211,13 @@ def graph_figure(run_dir: str, walls: np.ndarray | None = None, out: str | None 
     return out
 
 
-def attempts_figure(run_dir: str, walls: np.ndarray | None = None, out: str | None = None):
-    files = sorted(glob.glob(os.path.join(run_dir, "graphs", "epoch_*.npz")))
+def attempts_figure(run_dir: str, walls: np.ndarray | None = None, out: str | None = None,
+                    seed: int | None = None):
+    """attempts.png: where one seed's subgoal attempts went, at the last snapshot."""
+    files = _graph_files(run_dir)
     if not files:
         return None
-    snap = dict(np.load(files[-1]))
+    snap = load_graph_snapshot(files[-1], seed)
     n = int(snap["num_nodes"])
     fig, ax = plt.subplots(figsize=(4, 3.6))
     _draw_walls(ax, walls)
@@ -197,7 +227,8 @@ def attempts_figure(run_dir: str, walls: np.ndarray | None = None, out: str | No
     fig.colorbar(sc, ax=ax, label="subgoal attempts")
     ax.set_aspect("equal")
     _label_axes(ax, snap["pos"].shape[1])
-    ax.set_title(f"where subgoal attempts went (epoch {int(snap['epoch'])})", fontsize=9)
+    ax.set_title(f"where subgoal attempts went ({_seed_text(snap)}epoch {int(snap['epoch'])})",
+                 fontsize=9)
     fig.tight_layout()
     out = out or os.path.join(run_dir, "attempts.png")
     fig.savefig(out, dpi=120)
@@ -298,9 +329,16 @@ def trajectories_figure(run_dir: str, walls: np.ndarray | None = None, max_seeds
     return out
 
 
-def plot_run(run_dir: str, walls: np.ndarray | None = None) -> list[str]:
+def plot_run(run_dir: str, walls: np.ndarray | None = None, seed: int | None = None
+             ) -> list[str]:
+    """A run's plots. `seed` draws that seed's graph into graph_seed<S>.png and
+    attempts_seed<S>.png (graph.png and attempts.png: the run's first seed)."""
+    tag = "" if seed is None else f"_seed{seed}"
     outs = [success_curve(run_dir)]
-    outs += [p for p in (graph_figure(run_dir, walls), attempts_figure(run_dir, walls),
+    outs += [p for p in (graph_figure(run_dir, walls, os.path.join(run_dir, f"graph{tag}.png"),
+                                      seed),
+                         attempts_figure(run_dir, walls,
+                                         os.path.join(run_dir, f"attempts{tag}.png"), seed),
                          coverage_figure(run_dir, walls), trajectories_figure(run_dir, walls))
              if p]
     return outs

@@ -88,20 +88,23 @@ def code_version() -> str:
         return "unknown"
 
 
-def graph_snapshot(state: TrainState, seed_index: int = 0) -> dict[str, np.ndarray]:
-    """One seed's grid graph as numpy arrays (what `plots.draw_graph` draws)."""
-    g = jax.tree.map(lambda x: np.asarray(x[seed_index]), state.graph)
+def graph_snapshots(state: TrainState) -> dict[str, np.ndarray]:
+    """Every seed's grid graph as numpy arrays with a leading seed axis, in one transfer
+    (what `plots.draw_graph` draws, a seed at a time)."""
+    g, visits, epoch, env_steps = jax.device_get(
+        (state.graph, state.visits, state.epoch, state.env_steps))
     return dict(pos=g.pos, neighbors=g.neighbors, cut=g.cut, successes=g.successes,
                 attempts=g.attempts, interval=g.interval, num_nodes=g.num_nodes,
-                visits=np.asarray(state.visits[seed_index]),
-                epoch=int(np.asarray(state.epoch[seed_index])),
-                env_steps=int(np.asarray(state.env_steps[seed_index])))
+                visits=visits, epoch=epoch, env_steps=env_steps)
 
 
-def save_graph_snapshot(run_dir: str, state: TrainState, epoch: int, seed_index: int = 0):
+def save_graph_snapshot(run_dir: str, state: TrainState, epoch: int, seeds: list[int]):
+    """graphs/epoch_EEEE.npz: every seed's graph (`graph_snapshots`) and `seeds`, the seed of
+    each row; `plots.load_graph_snapshot` reads one seed back."""
     os.makedirs(os.path.join(run_dir, "graphs"), exist_ok=True)
     np.savez_compressed(os.path.join(run_dir, "graphs", f"epoch_{epoch:04d}.npz"),
-                        **{**graph_snapshot(state, seed_index), "epoch": epoch})
+                        **{**graph_snapshots(state), "seeds": np.asarray(seeds),
+                           "epoch": epoch})
 
 
 @dataclasses.dataclass
@@ -406,7 +409,7 @@ def _train_seeds(cfg: TrainConfig, run_dir: str, seed_list: list[int],
     last = trainer.num_epochs if max_epochs is None else min(trainer.num_epochs,
                                                              start_epoch + max_epochs)
     if not resume:
-        save_graph_snapshot(run_dir, state, 0)
+        save_graph_snapshot(run_dir, state, 0, seed_list)
     bar = None
     if progress:
         from tqdm import tqdm
@@ -454,7 +457,7 @@ def _train_seeds(cfg: TrainConfig, run_dir: str, seed_list: list[int],
             rows = writer.write_epoch(ep + 1, metrics, seed_list)
             epochs_done = ep + 1
             if graph_every and (epochs_done % graph_every == 0 or epochs_done == last):
-                save_graph_snapshot(run_dir, state, epochs_done)
+                save_graph_snapshot(run_dir, state, epochs_done, seed_list)
             nonfinite = float(np.max(metrics.get("train/nonfinite", np.zeros(1)))) > 0
             stop_reason = stop_requested() if stop_requested is not None else None
             if save_checkpoints and (epochs_done % checkpoint_every == 0 or epochs_done == last

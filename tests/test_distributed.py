@@ -10,6 +10,7 @@ import sys
 import time
 
 import jax
+import numpy as np
 import pytest
 
 from beag_jax import distributed
@@ -118,7 +119,9 @@ def test_two_processes_equal_one_and_resume_after_a_kill(tmp_path):
     _same(single, merged)
     with open(tmp_path / "two" / "run_info.json") as f:
         assert json.load(f)["num_processes"] == 2
-    assert (tmp_path / "two" / "graphs").is_dir()
+    # The merged graph snapshots hold both processes' seeds, in seed order.
+    snaps = sorted((tmp_path / "two" / "graphs").glob("epoch_*.npz"))
+    assert snaps and all(np.load(f)["seeds"].tolist() == [0, 1, 2] for f in snaps)
     # The sweep's directory comes back in Python as one run, its processes' seeds joined in
     # order, and evaluates as their last epoch did.
     from beag_jax.evaluate import load_run

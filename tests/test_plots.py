@@ -84,3 +84,59 @@ def test_beag_plot_compare_draws_every_run_or_refuses(runs, tmp_path, capsys):
     assert not (tmp_path / "w.png").exists()
     with pytest.raises(ValueError, match="give at least one run directory"):
         compare_figure([], str(out))
+
+
+def _snapshot_file(path, seeds, cut_node_of_seed, old_format=False):
+    """A graphs/epoch_0001.npz as `run.save_graph_snapshot` writes it (seed axis, `seeds`),
+    or as it wrote it before (the first seed only): each seed cuts a different node."""
+    from beag_jax import graph as G
+    from beag_jax.config import GraphConfig
+
+    gs = G.init_graph(GraphConfig(max_nodes=64), np.array([-4.0, -4.0]), np.array([20.0, 20.0]))
+    one = dict(pos=gs.pos, neighbors=gs.neighbors, successes=gs.successes, attempts=gs.attempts,
+               interval=gs.interval, num_nodes=gs.num_nodes, visits=np.zeros(64))
+    snaps = [{**one, "cut": np.arange(64) == cut_node_of_seed[s], "env_steps": 800}
+             for s in seeds]
+    path.mkdir(parents=True, exist_ok=True)
+    if old_format:
+        np.savez(path / "epoch_0001.npz", **snaps[0], epoch=1)
+    else:
+        np.savez(path / "epoch_0001.npz", **{k: np.stack([np.asarray(s[k]) for s in snaps])
+                                             for k in snaps[0]}, seeds=np.asarray(seeds), epoch=1)
+    return str(path / "epoch_0001.npz")
+
+
+def test_graph_snapshots_hold_every_seed_and_beag_plot_draws_any(runs, tmp_path, capsys):
+    import envs
+    from beag_jax.config import get_preset
+    from beag_jax.plots import load_graph_snapshot
+    from beag_jax.run import config_to_dict
+
+    run = tmp_path / "three_and_seven"
+    _run_dir(run, [_row(1, 3, 100, 1.0, 0.0), _row(1, 7, 100, 1.0, 1.0)], seeds=(3, 7))
+    (run / "config.json").write_text(json.dumps(  # `beag plot` builds the env (its walls)
+        {"config": config_to_dict(get_preset("paper", "point-maze-u", envs.make("point-maze-u"))),
+         "seeds": [3, 7]}))
+    f = _snapshot_file(run / "graphs", [3, 7], {3: 5, 7: 11})
+    for seed, cut in ((None, 5), (3, 5), (7, 11)):
+        snap = load_graph_snapshot(f, seed)
+        assert np.flatnonzero(snap["cut"]).tolist() == [cut] and snap["pos"].ndim == 2, seed
+        assert int(snap["epoch"]) == 1 and snap["seed"] == (3 if seed is None else seed)
+    with pytest.raises(ValueError, match=r"seed=4: .* holds seeds \[3, 7\]"):
+        load_graph_snapshot(f, 4)
+    cli.main(["plot", str(run), "--seed", "7"])
+    drawn = capsys.readouterr().out.split()
+    assert [d.rsplit("/", 1)[-1] for d in drawn] == [
+        "success.png", "graph_seed7.png", "attempts_seed7.png"], drawn
+    for argv, says in (([str(run), "--seed", "4"], "--seed 4: " + str(run) + " trained seeds "
+                        "[3, 7]"),
+                       ([str(run), runs[0], "--seed", "3", "--compare", "c.png"],
+                        "it does not go with --compare")):
+        with pytest.raises(SystemExit):
+            cli.main(["plot", *argv])
+        assert says in capsys.readouterr().err, argv
+    # A snapshot from before every seed was kept: the first seed, and no other.
+    old = _snapshot_file(tmp_path / "old" / "graphs", [3, 7], {3: 5, 7: 11}, old_format=True)
+    assert np.flatnonzero(load_graph_snapshot(old)["cut"]).tolist() == [5]
+    with pytest.raises(ValueError, match="holds only the run's first seed"):
+        load_graph_snapshot(old, 7)

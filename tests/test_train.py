@@ -323,6 +323,14 @@ def test_resume_gives_the_same_metrics_as_an_uninterrupted_run(tmp_path, monkeyp
     for f in ("config.json", "metrics.jsonl", "metrics.csv", "run_info.json"):
         assert (d / f).exists(), f
     assert len(list((d / "graphs").glob("epoch_*.npz"))) == full.epochs_done + 1
+    # Each snapshot holds every seed's graph: the last one's agrees with each seed's row.
+    from beag_jax.plots import load_graph_snapshot
+
+    last = str(d / "graphs" / f"epoch_{full.epochs_done:04d}.npz")
+    for r in (r for r in full.rows if r["epoch"] == full.epochs_done):
+        snap = load_graph_snapshot(last, r["seed"])
+        n = int(snap["num_nodes"])
+        assert (n, int(snap["cut"][:n].sum())) == (r["graph/nodes"], r["graph/cut"]), r["seed"]
 
 
 def test_evaluating_every_third_epoch_leaves_training_as_it_was(tmp_path):
