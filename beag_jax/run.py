@@ -468,7 +468,8 @@ def _train_seeds(cfg: TrainConfig, run_dir: str, seed_list: list[int],
                 last_success = f"{np.mean(metrics['eval/success']):.2f}"
             if bar is not None:
                 sps = trainer.steps_per_epoch * len(seed_list) / max(dt, 1e-9)
-                bar.set_postfix({"env_steps": int(np.mean(metrics["train/env_steps"])),
+                # Strings, since tqdm shortens numbers (20000 -> "2e+4").
+                bar.set_postfix({"env_steps": f"{int(np.mean(metrics['train/env_steps'])):,}",
                                  "steps/s": f"{sps:.0f}",
                                  "success": last_success})
                 bar.update(1)

@@ -4,6 +4,7 @@ config refusals, resume, checkpoint faults, a learning check and the CLI."""
 import dataclasses
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -1006,3 +1007,16 @@ def test_plots_draw_a_3d_goal_space(tmp_path):
     outs = plot_run(str(tmp_path))
     assert [os.path.basename(p) for p in outs] == ["success.png", "graph.png", "attempts.png"]
     assert all(os.path.getsize(p) > 0 for p in outs)
+
+
+def test_the_progress_bar_shows_env_steps_speed_eta_and_success(tmp_path, capsys):
+    """Issue 5's progress bar: env steps per seed (written out in full: tqdm shortens numbers
+    it is given, 20000 to 2e+4), steps/s, the ETA and the latest evaluation success."""
+    cfg = tiny(total_env_steps=2 * 40 * 2 + 12 * 80)
+    res = train_run(cfg, str(tmp_path / "bar"), seeds=[0], progress=True, save_checkpoints=False)
+    err = capsys.readouterr().err
+    last = err.replace("\r", "\n").strip().splitlines()[-1]
+    steps = int(res.rows[-1]["train/env_steps"])
+    assert steps >= 1000 and f"env_steps={steps:,}," in last, last
+    assert re.search(r"steps/s=\d+, success=\d\.\d\d", last), last
+    assert re.search(rf"{res.epochs_done}/{res.epochs_done} \[\d\d:\d\d<\d\d:\d\d", last), last
