@@ -334,6 +334,8 @@ def plot_run(run_dir: str, walls: np.ndarray | None = None, seed: int | None = N
     """A run's plots. `seed` draws that seed's graph into graph_seed<S>.png and
     attempts_seed<S>.png (graph.png and attempts.png: the run's first seed)."""
     tag = "" if seed is None else f"_seed{seed}"
+    for f in _graph_files(run_dir) if seed is not None else ():
+        load_graph_snapshot(f, seed)  # a seed some snapshot lacks: refused before drawing
     outs = [success_curve(run_dir)]
     outs += [p for p in (graph_figure(run_dir, walls, os.path.join(run_dir, f"graph{tag}.png"),
                                       seed),

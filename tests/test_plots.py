@@ -135,8 +135,17 @@ def test_graph_snapshots_hold_every_seed_and_beag_plot_draws_any(runs, tmp_path,
         with pytest.raises(SystemExit):
             cli.main(["plot", *argv])
         assert says in capsys.readouterr().err, argv
-    # A snapshot from before every seed was kept: the first seed, and no other.
-    old = _snapshot_file(tmp_path / "old" / "graphs", [3, 7], {3: 5, 7: 11}, old_format=True)
+    # A snapshot from before every seed was kept: the first seed, and no other, refused
+    # before anything is drawn.
+    old_run = tmp_path / "old"
+    old_run.mkdir()
+    for f in ("config.json", "metrics.jsonl"):
+        (old_run / f).write_text((run / f).read_text())
+    old = _snapshot_file(old_run / "graphs", [3, 7], {3: 5, 7: 11}, old_format=True)
     assert np.flatnonzero(load_graph_snapshot(old)["cut"]).tolist() == [5]
     with pytest.raises(ValueError, match="holds only the run's first seed"):
         load_graph_snapshot(old, 7)
+    with pytest.raises(SystemExit):
+        cli.main(["plot", str(old_run), "--seed", "7"])
+    assert "holds only the run's first seed" in capsys.readouterr().err
+    assert not list(old_run.glob("*.png"))
