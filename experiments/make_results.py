@@ -297,6 +297,41 @@ def schedule_table(runs: list[str]) -> list[str]:
     return out
 
 
+def refinement_table(runs: list[str], min_seeds: int = 3) -> list[str]:
+    """Per env, its runs of at least `min_seeds` seeds, each run's seeds split by whether they
+    refined their grid (graph/refinements in their last rows): how many reached 0.9 and their
+    final success. Says how much of a run's success rate rides on a seed's coarse grid having
+    had to be refined."""
+    by_env, _ = _runs_by_env(runs)
+    out = []
+    for env, dirs in sorted(by_env.items()):
+        lines = []
+        for d in dirs:
+            r = read_run(d)
+            if len(r.meta["seeds"]) < min_seeds:
+                continue
+            last = {x["seed"]: x["graph/refinements"] for x in r.rows if x["epoch"] == r.last_epoch}
+            final = {x["seed"]: x["eval/success"] for x in r.final}
+            cells = []
+            for refined in (False, True):
+                group = [(s, t) for s, t in zip(r.meta["seeds"], r.to09, strict=True)
+                         if (last[s] > 0) == refined]
+                if not group:
+                    cells.append("0 | - | -")
+                    continue
+                how_many = "" if not refined else " (refinements: " + ", ".join(
+                    f"{last[s]:.0f}" for s, _ in group) + ")"
+                cells.append(f"{len(group)}{how_many} | {sum(t is not None for _, t in group)} | "
+                             f"{np.mean([final[s] for s, _ in group]):.2f}")
+            lines.append(f"| {os.path.basename(d)} | {r.steps:,} | " + " | ".join(cells) + " |")
+        if lines:
+            out += [f"### Refinement and success per seed: {env} (runs of {min_seeds}+ seeds)", "",
+                    "| run | env steps per seed | seeds that made no refinement | of them at 0.9 "
+                    "| their final success | seeds that refined | of them at 0.9 | their final "
+                    "success |", "|---|---|---|---|---|---|---|---|", *lines, ""]
+    return out
+
+
 def compared_figures(runs: list[str], figure_dir: str | None = None) -> list[str]:
     """Each env's runs on one figure (`beag plot --compare`), against env steps, gradient
     steps where schedules differ, and wall-clock where every run has one; written to
@@ -673,6 +708,7 @@ def render(figure_dir: str | None = None) -> tuple[str, str | None]:
                "antmaze-bottleneck": "Bottleneck, one GPU", "reacher3d-wall": "Reacher3D-wall"}
     done = {json.load(open(os.path.join(d, "config.json")))["config"]["env"] for d in runs}
     body += schedule_table(runs)
+    body += refinement_table(runs)
     body += compared_figures(runs, figure_dir)
     missing = [v for k, v in planned.items() if k not in done]
     if missing:
