@@ -16,7 +16,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.ticker import EngFormatter  # noqa: E402
 
-from beag_jax.logs import card, epoch_clock, read_rows, read_run_info  # noqa: E402
+from beag_jax.logs import card, epoch_clock, last_evaluated, read_rows, read_run_info  # noqa: E402
 
 X_AXES = {"env_steps": "env steps per seed",
           "gradient_steps": "gradient steps per seed",
@@ -279,6 +279,44 @@ def coverage_figure(run_dir: str, walls: np.ndarray | None = None,
     return out
 
 
+def _seed_panels(n: int, width: float = 3.6, height: float = 3.8):
+    """A figure of n panels, four to a row; returns (figure, the n axes in order)."""
+    cols = min(n, 4)
+    rows = -(-n // cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(width * cols, height * rows), squeeze=False)
+    for ax in axes.flat[n:]:
+        ax.set_axis_off()
+    return fig, list(axes.flat[:n])
+
+
+def seeds_graph_figure(run_dir: str, walls: np.ndarray | None = None, max_seeds: int = 8,
+                       out: str | None = None) -> str | None:
+    """graph_seeds.png: every seed's graph (the first `max_seeds`) at the last snapshot, with
+    its last evaluation success and refinements, so a seed stuck behind its cut nodes shows
+    beside the ones that got through. None for a one-seed run or snapshots of one seed."""
+    files = _graph_files(run_dir)
+    if not files or "seeds" not in np.load(files[-1]).files:
+        return None
+    seeds = [int(s) for s in np.load(files[-1])["seeds"]][:max_seeds]
+    if len(seeds) < 2:
+        return None
+    success = {r["seed"]: r["eval/success"] for r in last_evaluated(read_rows(run_dir))}
+    fig, axes = _seed_panels(len(seeds))
+    for ax, seed in zip(axes, seeds, strict=True):
+        snap = load_graph_snapshot(files[-1], seed)
+        n = int(snap["num_nodes"])
+        refined = int(np.sum(snap["interval"][:n] < snap["interval"][:n].max() - 1e-6))
+        result = f"success {success[seed]:.1f}, " if seed in success else ""
+        draw_graph(ax, snap, walls, f"seed {seed}: {result}{n} nodes, {refined} refined\n"
+                   f"epoch {int(snap['epoch'])}, {int(snap['env_steps']):,} env steps")
+    axes[0].legend(fontsize=7, loc="upper right")
+    fig.tight_layout()
+    out = out or os.path.join(run_dir, "graph_seeds.png")
+    fig.savefig(out, dpi=120)
+    plt.close(fig)
+    return out
+
+
 def trajectories_figure(run_dir: str, walls: np.ndarray | None = None, max_seeds: int = 8,
                         out: str | None = None) -> str | None:
     """The evaluation episodes of RUN_DIR/trajectories.npz (`beag eval --trajectories`), one
@@ -290,12 +328,8 @@ def trajectories_figure(run_dir: str, walls: np.ndarray | None = None, max_seeds
         return None
     rec = dict(np.load(path))
     seeds = rec["seeds"][:max_seeds]
-    cols = min(len(seeds), 4)
-    rows = -(-len(seeds) // cols)
-    fig, axes = plt.subplots(rows, cols, figsize=(3.6 * cols, 3.8 * rows), squeeze=False)
-    for ax in axes.flat[len(seeds):]:
-        ax.set_axis_off()
-    for i, (ax, seed) in enumerate(zip(axes.flat[:len(seeds)], seeds, strict=True)):
+    fig, axes = _seed_panels(len(seeds))
+    for i, (ax, seed) in enumerate(zip(axes, seeds, strict=True)):
         snap = {k[len("graph_"):]: v[i] for k, v in rec.items() if k.startswith("graph_")}
         draw_graph(ax, snap, walls)
         for e in range(rec["trajectory"].shape[2]):
@@ -341,6 +375,7 @@ def plot_run(run_dir: str, walls: np.ndarray | None = None, seed: int | None = N
                                       seed),
                          attempts_figure(run_dir, walls,
                                          os.path.join(run_dir, f"attempts{tag}.png"), seed),
+                         seeds_graph_figure(run_dir, walls),
                          coverage_figure(run_dir, walls), trajectories_figure(run_dir, walls))
              if p]
     return outs

@@ -209,7 +209,8 @@ def summarize(run_dir: str) -> str:
                      f"{per_tile.mean():.2f}, lowest tile {per_tile.min():.2f}, "
                      f"tiles at >= 0.9: {int(np.sum(per_tile >= 0.9))}")
     lines.append("")
-    for png in ("success.png", "graph.png", "attempts.png", "coverage.png", "trajectories.png"):
+    for png in ("success.png", "graph.png", "graph_seeds.png", "attempts.png", "coverage.png",
+                "trajectories.png"):
         if os.path.exists(os.path.join(run_dir, png)):
             lines.append(f"![{name} {png}]({rel}/{png})")
     lines.append("")

@@ -127,7 +127,7 @@ def test_graph_snapshots_hold_every_seed_and_beag_plot_draws_any(runs, tmp_path,
     cli.main(["plot", str(run), "--seed", "7"])
     drawn = capsys.readouterr().out.split()
     assert [d.rsplit("/", 1)[-1] for d in drawn] == [
-        "success.png", "graph_seed7.png", "attempts_seed7.png"], drawn
+        "success.png", "graph_seed7.png", "attempts_seed7.png", "graph_seeds.png"], drawn
     for argv, says in (([str(run), "--seed", "4"], "--seed 4: " + str(run) + " trained seeds "
                         "[3, 7]"),
                        ([str(run), runs[0], "--seed", "3", "--compare", "c.png"],
