@@ -355,7 +355,7 @@ def trajectories_figure(run_dir: str, walls: np.ndarray | None = None, max_seeds
                plt.Line2D([], [], ls="none", marker="o", mfc="w", mec="k", label="start"),
                plt.Line2D([], [], ls="none", marker="*", mfc="gold", mec="k", ms=10,
                           label="goal")]
-    axes[0, 0].legend(handles=handles, fontsize=7, loc="upper right")
+    axes[0].legend(handles=handles, fontsize=7, loc="upper right")
     fig.tight_layout()
     out = out or os.path.join(run_dir, "trajectories.png")
     fig.savefig(out, dpi=120)
