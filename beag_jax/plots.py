@@ -137,6 +137,14 @@ def _label_axes(ax, k: int) -> None:
     ax.set_ylabel("y", fontsize=8)
 
 
+def _save(fig, out: str) -> str:
+    """Lay out, write at 120 dpi and close a figure; returns its path."""
+    fig.tight_layout()
+    fig.savefig(out, dpi=120)
+    plt.close(fig)
+    return out
+
+
 def _draw_walls(ax, walls: np.ndarray | None) -> None:
     for x0, x1, y0, y1 in () if walls is None else walls:
         ax.add_patch(mpatches.Rectangle((x0, y0), x1 - x0, y1 - y0, color="0.6"))
@@ -204,11 +212,7 @@ def graph_figure(run_dir: str, walls: np.ndarray | None = None, out: str | None 
         draw_graph(ax, snap, walls, f"{_seed_text(snap)}epoch {int(snap['epoch'])}, "
                    f"{int(snap['env_steps'])} steps, {int(snap['num_nodes'])} nodes")
     axes[0].legend(fontsize=7, loc="upper right")
-    fig.tight_layout()
-    out = out or os.path.join(run_dir, "graph.png")
-    fig.savefig(out, dpi=120)
-    plt.close(fig)
-    return out
+    return _save(fig, out or os.path.join(run_dir, "graph.png"))
 
 
 def attempts_figure(run_dir: str, walls: np.ndarray | None = None, out: str | None = None,
@@ -229,11 +233,7 @@ def attempts_figure(run_dir: str, walls: np.ndarray | None = None, out: str | No
     _label_axes(ax, snap["pos"].shape[1])
     ax.set_title(f"where subgoal attempts went ({_seed_text(snap)}epoch {int(snap['epoch'])})",
                  fontsize=9)
-    fig.tight_layout()
-    out = out or os.path.join(run_dir, "attempts.png")
-    fig.savefig(out, dpi=120)
-    plt.close(fig)
-    return out
+    return _save(fig, out or os.path.join(run_dir, "attempts.png"))
 
 
 def coverage_figure(run_dir: str, walls: np.ndarray | None = None,
@@ -272,11 +272,7 @@ def coverage_figure(run_dir: str, walls: np.ndarray | None = None,
     ax.set_title(f"{cov['env']}: success per tile ({cov['goals_per_tile']} goals each)\n"
                  f"mean of {len(cov['seeds'])} seeds, epoch {cov['epoch']}"
                  + (f", {steps:,} env steps per seed" if steps is not None else ""), fontsize=8)
-    fig.tight_layout()
-    out = out or os.path.join(run_dir, "coverage.png")
-    fig.savefig(out, dpi=120)
-    plt.close(fig)
-    return out
+    return _save(fig, out or os.path.join(run_dir, "coverage.png"))
 
 
 def _seed_panels(n: int, width: float = 3.6, height: float = 3.8):
@@ -310,11 +306,7 @@ def seeds_graph_figure(run_dir: str, walls: np.ndarray | None = None, max_seeds:
         draw_graph(ax, snap, walls, f"seed {seed}: {result}{n} nodes, {refined} refined\n"
                    f"epoch {int(snap['epoch'])}, {int(snap['env_steps']):,} env steps")
     axes[0].legend(fontsize=7, loc="upper right")
-    fig.tight_layout()
-    out = out or os.path.join(run_dir, "graph_seeds.png")
-    fig.savefig(out, dpi=120)
-    plt.close(fig)
-    return out
+    return _save(fig, out or os.path.join(run_dir, "graph_seeds.png"))
 
 
 def trajectories_figure(run_dir: str, walls: np.ndarray | None = None, max_seeds: int = 8,
@@ -356,11 +348,7 @@ def trajectories_figure(run_dir: str, walls: np.ndarray | None = None, max_seeds
                plt.Line2D([], [], ls="none", marker="*", mfc="gold", mec="k", ms=10,
                           label="goal")]
     axes[0].legend(handles=handles, fontsize=7, loc="upper right")
-    fig.tight_layout()
-    out = out or os.path.join(run_dir, "trajectories.png")
-    fig.savefig(out, dpi=120)
-    plt.close(fig)
-    return out
+    return _save(fig, out or os.path.join(run_dir, "trajectories.png"))
 
 
 def plot_run(run_dir: str, walls: np.ndarray | None = None, seed: int | None = None
