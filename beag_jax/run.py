@@ -452,8 +452,9 @@ def _train_seeds(cfg: TrainConfig, run_dir: str, seed_list: list[int],
                 metrics["time/wall_s"] = np.full(len(seed_list),
                                                  round(clock_offset + process_s, 3))
             # Stop when another epoch like this one would overrun the budget (the first epoch's
-            # time is mostly compilation, so it does not predict the next one).
-            out_of_time = would_overrun(dt if ep > start_epoch else 0.0)
+            # time is mostly compilation, so it does not predict the next one); after the last
+            # epoch there is no other to stop before.
+            out_of_time = ep + 1 < last and would_overrun(dt if ep > start_epoch else 0.0)
             rows = writer.write_epoch(ep + 1, metrics, seed_list)
             epochs_done = ep + 1
             if graph_every and (epochs_done % graph_every == 0 or epochs_done == last):

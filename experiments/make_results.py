@@ -194,7 +194,8 @@ def summarize(run_dir: str) -> str:
     lines += _speed_lines(info, rows, info["steps_per_epoch_per_seed"] * len(meta["seeds"]))
     if info.get("git_sha"):
         lines.append(f"- commit: {info['git_sha']}")
-    if info.get("stopped_early_reason"):
+    # (Runs before the fix of 2026-12-21 recorded a budget stop after their last epoch too.)
+    if info.get("stopped_early_reason") and last_epoch < meta.get("num_epochs", last_epoch + 1):
         lines.append(f"- stopped early: {info['stopped_early_reason']}")
     elif last_epoch < meta.get("num_epochs", last_epoch):
         lines.append(f"- stopped after {last_epoch} of {meta['num_epochs']} epochs (a time budget "

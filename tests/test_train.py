@@ -1020,3 +1020,19 @@ def test_the_progress_bar_shows_env_steps_speed_eta_and_success(tmp_path, capsys
     assert steps >= 1000 and f"env_steps={steps:,}," in last, last
     assert re.search(r"steps/s=\d+, success=\d\.\d\d", last), last
     assert re.search(rf"{res.epochs_done}/{res.epochs_done} \[\d\d:\d\d<\d\d:\d\d", last), last
+
+
+def test_a_time_budget_stops_before_an_epoch_but_never_calls_a_finished_run_early(tmp_path):
+    """time_budget_s stops a run between epochs and says so in run_info.json; a run whose last
+    epoch used the budget up finished, and says nothing (it once reported a budget stop)."""
+    budget = 1e-3  # used up by the first epoch
+    three = train_run(tiny(total_env_steps=80 + 3 * 80), str(tmp_path / "three"), seeds=[0],
+                      progress=False, save_checkpoints=False, time_budget_s=budget)
+    info = json.load(open(tmp_path / "three" / "run_info.json"))
+    assert three.epochs_done == info["epochs_done"] == 1 < 3
+    assert info["stopped_early_reason"] == "time budget of 0 s (time_budget_s)", info
+    one = train_run(tiny(total_env_steps=80 + 80), str(tmp_path / "one"), seeds=[0],
+                    progress=False, save_checkpoints=False, time_budget_s=budget)
+    info = json.load(open(tmp_path / "one" / "run_info.json"))
+    assert one.epochs_done == info["epochs_done"] == 1
+    assert info["stopped_early_reason"] is None, info
