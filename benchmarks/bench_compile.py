@@ -34,6 +34,8 @@ def main():
     ap.add_argument("--seeds", type=int, default=1)
     ap.add_argument("--num-envs", type=int, default=40)
     ap.add_argument("--episodes-per-epoch", type=int, default=80)
+    ap.add_argument("--updates-per-env-step", type=float, default=None,
+                    help="default: the preset's (the GPU runs use 0.5)")
     ap.add_argument("--cache-dir", default=None)
     ap.add_argument("--out", default=None)
     a = ap.parse_args()
@@ -42,8 +44,11 @@ def main():
         jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
     cache_use = compilation_cache_counter()
     env = envs.make(a.env)
-    cfg = dataclasses.replace(get_preset(a.preset, a.env, env), num_envs=a.num_envs,
-                              episodes_per_epoch=a.episodes_per_epoch)
+    cfg = get_preset(a.preset, a.env, env)
+    cfg = dataclasses.replace(cfg, num_envs=a.num_envs, episodes_per_epoch=a.episodes_per_epoch,
+                              updates_per_env_step=(cfg.updates_per_env_step
+                                                    if a.updates_per_env_step is None
+                                                    else a.updates_per_env_step))
     tr = make_train(cfg, env)
     keys = jax.random.split(jax.random.key(0), a.seeds)
     t0 = time.perf_counter()
@@ -58,6 +63,7 @@ def main():
         fields.update({f"{name}_lower_s": round(t1 - t0, 2), f"{name}_compile_s": round(t2 - t1, 2),
                        f"{name}_stablehlo_mchars": round(len(lowered.as_text()) / 1e6, 2)})
     emit([row("train_compile", env=a.env, preset=a.preset, seeds=a.seeds, num_envs=a.num_envs,
+              updates_per_env_step=cfg.updates_per_env_step,
               integrator=cfg.integrator or "default", cache_dir=a.cache_dir,
               cache_hits=cache_use()["hits"] if a.cache_dir else None, **fields)], a.out)
 
