@@ -73,6 +73,11 @@ class TrainConfig:
     """A waypoint not reached within tau_t steps is a failure (paper: 200; released: 100)."""
     tau_n: int = 3
     """A node is cut once it failed more than tau_n times and was never reached."""
+    permanent_cut: bool = False
+    """False (the paper's Eq. 5: a node with n^s > 0 has a finite weight): a cut node that an
+    env then reaches leaves V_u. Parallel envs make that happen: envs timing out together cut
+    a node that others reach later in the round, and FindPath routes through V_u until a
+    refinement lands. True (released code): it stays cut until refined."""
     failure_rule: str = "per_env"
     """How the failures of parallel envs add up in n^a (Algorithm 1); with one env both rules
     are Algorithm 1's count. 'per_env': every env's timeout counts (num_envs envs timing out
@@ -319,8 +324,9 @@ def _point_maze_preset(env, tau_t: int) -> TrainConfig:
 
 def released_preset(env_name: str, env) -> TrainConfig:
     """The released scripts: Euclidean/constant weights, odd-coordinate delta0 = 2 grids with
-    4-neighbour edges (800 random nodes for U), weight 1000 for removed nodes, tau_t = 100,
-    radius-2 attach, expand() refinement, random training goals where the scripts use them."""
+    4-neighbour edges (800 random nodes for U), weight 1000 for removed nodes, kept removed
+    until refined, tau_t = 100, radius-2 attach, expand() refinement, random training goals
+    where the scripts use them."""
     base = paper_preset(env_name, env)
     k = env.goal_size
     lo = np.asarray(env.goal_low)
@@ -353,6 +359,7 @@ def released_preset(env_name: str, env) -> TrainConfig:
         edge_weights=weights,
         constant_weight=2.0,
         refine_trigger="released",
+        permanent_cut=True,
         graph=graph,
         planner=PlannerConfig(attach_rule="radius", attach_radius=radius, attach_weight=1.0,
                               flat_penalty=1000.0, dense_slots=dense_slots),

@@ -4,7 +4,8 @@ The graph H = (V, E) lives in `max_nodes` preallocated slots. Edges are a padded
 `neighbors[i, j]` is the j-th out-neighbour of node i (-1 = empty slot) and `base_weight[i, j]`
 its weight w(i, neighbors[i, j]) from a pluggable distance function (Eq. 4). Valid neighbour
 entries of a row are always packed at the front. Nodes in the cut set V_u are not deleted: their
-incoming edges are priced out at plan time (Eq. 5, Algorithm 3), so refinement can reopen them.
+incoming edges are priced out at plan time (Eq. 5, Algorithm 3), so refinement, or a later
+success (Eq. 5, `record_counts`), can reopen them.
 
 Capacity: refinement that would need more node slots than `max_nodes`, or more neighbour slots
 than `max_degree` for any row, does nothing and increments `refine_refusals`. Nothing is ever
@@ -277,7 +278,8 @@ def update_weights(
 
 
 def record_outcomes(
-    gs: GraphState, node: jax.Array, reached: jax.Array, failed: jax.Array, tau_n: jax.Array | int
+    gs: GraphState, node: jax.Array, reached: jax.Array, failed: jax.Array, tau_n: jax.Array | int,
+    permanent_cut: bool = False,
 ) -> GraphState:
     """Algorithm 1's counters and Algorithm 3's cut, for a batch of events of one step.
 
@@ -286,13 +288,14 @@ def record_outcomes(
       reached: (B,) bool, the waypoint was reached within the reach radius: n^a, n^s += 1.
       failed: (B,) bool, it was not reached within tau_t steps: n^a += 1.
       tau_n: failure-count threshold; a node is cut (V_u) once n^a > tau_n with n^s = 0.
+      permanent_cut: see `record_counts`.
 
     Events of the B parallel environments are summed, then the cut rule is applied once, so the
     result does not depend on the order of the environments.
     """
     n = gs.active.shape[0]
     return record_counts(gs, count_per_node(node, reached, n),
-                         count_per_node(node, failed & ~reached, n), tau_n)
+                         count_per_node(node, failed & ~reached, n), tau_n, permanent_cut)
 
 
 def count_per_node(node: jax.Array, flag: jax.Array, n: int) -> jax.Array:
@@ -301,15 +304,25 @@ def count_per_node(node: jax.Array, flag: jax.Array, n: int) -> jax.Array:
 
 
 def record_counts(
-    gs: GraphState, reached: jax.Array, failed: jax.Array, tau_n: jax.Array | int
+    gs: GraphState, reached: jax.Array, failed: jax.Array, tau_n: jax.Array | int,
+    permanent_cut: bool = False,
 ) -> GraphState:
     """`record_outcomes` with the events already counted per node: reached, failed (N,) int32.
 
     n^a += reached + failed, n^s += reached, then the cut rule (Algorithm 3) once.
+
+    Eq. 5 prices a node by its counts: w = d while n^s > 0 or n^a <= tau_n, infinite
+    otherwise. So by default a cut node that is then reached leaves V_u. With one env that
+    never happens (a cut node is never a waypoint again), but parallel envs can reach a node
+    after others cut it: envs timing out on it together cut it while others are still on
+    their way, and until a refinement lands FindPath routes through V_u. `permanent_cut`
+    (released code) keeps such a node cut until it is refined.
     """
     attempts = gs.attempts + reached + failed
     successes = gs.successes + reached
     cut = gs.cut | (gs.active & (attempts > tau_n) & (successes == 0))
+    if not permanent_cut:
+        cut &= successes == 0
     return gs.replace(attempts=attempts, successes=successes, cut=cut)
 
 

@@ -423,7 +423,7 @@ def make_train(cfg: TrainConfig, env, make_distance_fn: MakeDistanceFn | None = 
         else:
             failed = G.count_per_node(node, timeout & ~reached, n)
         graph = G.record_counts(ts.graph, G.count_per_node(node, reached, n), failed,
-                                ts.hparams.tau_n)
+                                ts.hparams.tau_n, cfg.permanent_cut)
         # Remember a real state for each reached node (lowest env index wins, deterministic).
         who = jnp.full(n + 1, e, jnp.int32).at[jnp.where(reached, node, n)].min(jnp.arange(e))
         writer = reached & (who[jnp.maximum(node, 0)] == jnp.arange(e))

@@ -24,7 +24,7 @@ import numpy as np
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 from beag_jax import logs  # noqa: E402
 from beag_jax.logs import epoch_clock, evaluated, last_evaluated, read_rows  # noqa: E402
-from beag_jax.plots import compare_figure, gradient_steps  # noqa: E402
+from beag_jax.plots import compare_figure, gradient_steps, load_graph_snapshot  # noqa: E402
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SPEED_FILE = "benchmarks/RESULTS.md"  # every speed table; the README keeps the targets
@@ -299,19 +299,54 @@ def schedule_table(runs: list[str]) -> list[str]:
     return out
 
 
+OPEN_SPACE_MARGIN = 1.0
+"""A cut node this far from every wall (and the goal box's edge) is one the ant can stand on:
+cutting it was the agent's failure, not the maze's."""
+
+
+def first_open_space_cut(run_dir: str, seed: int, first_seed: int, layout) -> int | None | str:
+    """The first epoch whose graph snapshot has a cut node in open space
+    (`OPEN_SPACE_MARGIN`), None if none has; "-" where the snapshots do not hold `seed`
+    (written before they kept every seed, they hold the run's `first_seed`) or the env has
+    no maze layout."""
+    files = sorted(glob.glob(os.path.join(run_dir, "graphs", "epoch_*.npz")))
+    if layout is None or not files:
+        return "-"
+    for path in files:
+        try:
+            g = load_graph_snapshot(path, seed)
+        except ValueError:
+            if seed != first_seed:
+                return "-"
+            g = load_graph_snapshot(path)
+        n = int(g["num_nodes"])
+        cut = np.asarray(g["cut"][:n], bool)
+        if np.any(cut & layout.free_space(np.asarray(g["pos"][:n]), margin=OPEN_SPACE_MARGIN)):
+            return int(g["epoch"])
+    return None
+
+
+def _layout(env_name: str):
+    import envs
+
+    return getattr(envs.make(env_name), "layout", None)
+
+
 def refinement_table(runs: list[str], min_seeds: int = 3) -> list[str]:
     """Per env, its runs of at least `min_seeds` seeds, each run's seeds split by whether they
     refined their grid (graph/refinements in their last rows): how many reached 0.9 and their
-    final success. Says how much of a run's success rate rides on a seed's coarse grid having
-    had to be refined."""
+    final success; and which seeds cut a node in open space (`first_open_space_cut`), the
+    cut that makes a path need refining. Says how much of a run's success rate rides on a
+    seed's coarse grid having had to be refined."""
     by_env, _ = _runs_by_env(runs)
     out = []
     for env, dirs in sorted(by_env.items()):
-        lines = []
+        lines, layout = [], None
         for d in dirs:
             r = read_run(d)
             if len(r.meta["seeds"]) < min_seeds:
                 continue
+            layout = layout or _layout(env)
             last = {x["seed"]: x["graph/refinements"] for x in r.rows if x["epoch"] == r.last_epoch}
             final = {x["seed"]: x["eval/success"] for x in r.final}
             cells = []
@@ -325,12 +360,25 @@ def refinement_table(runs: list[str], min_seeds: int = 3) -> list[str]:
                     f"{last[s]:.0f}" for s, _ in group) + ")"
                 cells.append(f"{len(group)}{how_many} | {sum(t is not None for _, t in group)} | "
                              f"{np.mean([final[s] for s, _ in group]):.2f}")
+            open_cuts = {s: first_open_space_cut(d, s, r.meta["seeds"][0], layout)
+                         for s in r.meta["seeds"]}
+            known = {s: e for s, e in open_cuts.items() if e != "-"}
+            cell = ", ".join(f"seed {s} (epoch {e})" for s, e in known.items() if e is not None)
+            if not known:
+                cell = "-"
+            elif len(known) < len(open_cuts):
+                cell = (cell or "none") + " of seeds " + ", ".join(map(str, known))
+            cells.append(cell or "none")
             lines.append(f"| {os.path.basename(d)} | {r.steps:,} | " + " | ".join(cells) + " |")
         if lines:
             out += [f"### Refinement and success per seed: {env} (runs of {min_seeds}+ seeds)", "",
+                    "Open-space cut: a cut node at least "
+                    f"{OPEN_SPACE_MARGIN:g} from every wall, from the run's graph snapshots "
+                    "(`-`: none kept; older runs kept only the first seed's).", "",
                     "| run | env steps per seed | seeds that made no refinement | of them at 0.9 "
                     "| their final success | seeds that refined | of them at 0.9 | their final "
-                    "success |", "|---|---|---|---|---|---|---|---|", *lines, ""]
+                    "success | seeds that cut a node in open space (first epoch) |",
+                    "|---|---|---|---|---|---|---|---|---|", *lines, ""]
     return out
 
 

@@ -269,6 +269,26 @@ def test_record_outcomes_counts_and_cut_rule():
     assert not bool(gs.cut[5])
 
 
+@pytest.mark.parametrize("permanent", [False, True])
+def test_a_cut_node_reached_later_leaves_v_u_by_eq5(permanent):
+    """Eq. 5: w = d while n^s > 0. Parallel envs reach a node others have just cut (four time
+    out together, a fifth arrives the next step): by default it leaves V_u; the released
+    code keeps it cut until refined."""
+    lo, hi = np.array([-4.0, -4]), np.array([20.0, 20])
+    gs = G.init_graph(G.GraphConfig(max_nodes=64), lo, hi)
+    four = jnp.full(4, 3, jnp.int32)
+    gs = G.record_outcomes(gs, four, jnp.zeros(4, bool), jnp.ones(4, bool), 3, permanent)
+    assert bool(gs.cut[3])
+    gs = G.record_outcomes(gs, jnp.array([3]), jnp.array([True]), jnp.array([False]), 3,
+                           permanent)
+    assert int(gs.successes[3]) == 1 and int(gs.attempts[3]) == 5
+    assert bool(gs.cut[3]) == permanent and int(gs.cut.sum()) == int(permanent)
+    # Reached in the very step it was failed enough to be cut: never cut.
+    gs = G.record_outcomes(gs, jnp.array([9] * 5), jnp.array([False] * 4 + [True]),
+                           jnp.array([True] * 4 + [False]), 3, permanent)
+    assert not bool(gs.cut[9])
+
+
 def _cut(gs, *idx):
     return gs.replace(cut=gs.cut.at[jnp.array(idx)].set(True),
                       attempts=gs.attempts.at[jnp.array(idx)].set(4))

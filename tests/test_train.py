@@ -274,6 +274,7 @@ def test_released_preset_builds_and_runs_one_epoch():
     assert rel.graph.layout == "random" and rel.planner.flat_penalty == 1000.0
     # Half the paper's tau_t, as released (100 vs 200); the point maze's paper tau_t is 30.
     assert rel.tau_t == 15 and rel.edge_weights == "constant"
+    assert rel.permanent_cut and not get_preset("paper", "point-maze-u", env).permanent_cut
     ant = envs.make("antmaze-u")
     assert get_preset("released-code", "antmaze-u", ant).tau_t == 100
     cfg = dataclasses.replace(rel, **{k: v for k, v in dataclasses.asdict(tiny()).items()
