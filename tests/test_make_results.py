@@ -53,3 +53,36 @@ def test_a_target_named_for_an_h100_is_met_only_by_an_h100(card, met):
     line = next(x for x in M.targets_table(rows, {}) if ">= 250 updates/s" in x)
     cells = [c.strip() for c in line.split("|")[1:-1]]
     assert cells[2:5] == [card, "2", "260"] and cells[6:] == ["240", met], cells
+
+
+def _snapshot(run_dir, epoch, pos, cut, seeds=None):
+    """A graphs/epoch_EEEE.npz as run.save_graph_snapshot writes it (every seed, a leading
+    seed axis) or, with seeds=None, as older runs did (the first seed's graph only)."""
+    import numpy as np
+
+    os.makedirs(os.path.join(run_dir, "graphs"), exist_ok=True)
+    g = {"pos": np.asarray(pos, np.float32), "cut": np.asarray(cut, bool),
+         "num_nodes": np.asarray(len(pos))}
+    if seeds is not None:
+        g = {k: np.stack([v] * len(seeds)) for k, v in g.items()}
+        g["seeds"] = np.asarray(seeds)
+    np.savez(os.path.join(run_dir, "graphs", f"epoch_{epoch:04d}.npz"), epoch=epoch, **g)
+
+
+def test_first_open_space_cut_tells_cuts_in_the_open_from_cuts_at_walls(tmp_path):
+    import envs
+
+    layout = envs.make("point-maze-u").layout  # the U: central wall x in [-4, 12], y in [4, 12]
+    pos = [[0.0, 0.0], [4.0, 0.0], [4.0, 4.0], [16.0, 16.0]]
+    new, old = str(tmp_path / "new"), str(tmp_path / "old")
+    for d, seeds in ((new, [3, 4]), (old, None)):
+        _snapshot(d, 0, pos, [False] * 4, seeds)
+        _snapshot(d, 1, pos, [False, False, True, False], seeds)  # (4, 4): on the wall face
+        _snapshot(d, 2, pos, [False, True, True, False], seeds)  # (4, 0): open corridor
+    assert M.first_open_space_cut(new, 4, 3, layout) == 2
+    assert M.first_open_space_cut(old, 3, 3, layout) == 2  # the one seed old files hold
+    assert M.first_open_space_cut(old, 4, 3, layout) == "-"
+    assert M.first_open_space_cut(new, 3, 3, None) == "-"  # no maze layout (the reacher)
+    only_wall = str(tmp_path / "wall")
+    _snapshot(only_wall, 1, pos, [False, False, True, False], [0])
+    assert M.first_open_space_cut(only_wall, 0, 0, layout) is None
