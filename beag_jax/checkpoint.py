@@ -92,6 +92,19 @@ def save(mgr, step: int, state) -> None:
     mgr.wait_until_finished()
 
 
+def blank_target(spec, placement=None):
+    """Zeros (PRNG keys from zero key data) shaped like `spec`, a pytree of ShapeDtypeStructs
+    such as `jax.eval_shape(init, ...)` gives, made on `placement` (a Sharding; default the
+    first local device): a `restore` template that costs no run of `init`."""
+    def leaf(s):
+        if jax.dtypes.issubdtype(s.dtype, jax.dtypes.prng_key):
+            return jax.random.split(jax.random.key(0), s.shape)
+        return jnp.zeros(s.shape, s.dtype)
+
+    placement = placement or jax.sharding.SingleDeviceSharding(jax.local_devices()[0])
+    return jax.jit(lambda: jax.tree.map(leaf, spec), out_shardings=placement)()
+
+
 def restore(mgr, template, step: int | None = None):
     """Restore into the structure of `template` (e.g. a fresh `init` output). Returns
     (state, step) or (None, None) when there is no checkpoint. A top-level field of `template`

@@ -209,11 +209,8 @@ def _restore(run_dir: str, trainer, meta: dict, replay: bool):
     if not replay:
         template = template.replace(buffer=None)
     # (the restored state carries each row's own traced hparams)
-    template = jax.tree.map(lambda s: np.zeros(s.shape, s.dtype) if not jax.dtypes.issubdtype(
-        s.dtype, jax.dtypes.prng_key) else jax.random.split(jax.random.key(0), s.shape[0]),
-        template)
     mgr = checkpoint.manager(os.path.join(run_dir, "checkpoints"))
-    state, _ = checkpoint.restore(mgr, template)
+    state, _ = checkpoint.restore(mgr, checkpoint.blank_target(template))
     if state is None:
         raise ValueError(f"no checkpoint in {run_dir}/checkpoints")
     return state

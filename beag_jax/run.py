@@ -19,7 +19,7 @@ import time
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jax.sharding import Mesh, NamedSharding
+from jax.sharding import Mesh, NamedSharding, SingleDeviceSharding
 from jax.sharding import PartitionSpec as PS
 
 import envs
@@ -114,7 +114,7 @@ class RunResult:
     epochs_done: int
     stopped_on_nonfinite: bool
     wall_s: float
-    compile_s: float
+    startup_s: float  # init (or restore) and compiling, before the first epoch ran
     interrupted: bool = False
 
 
@@ -387,22 +387,37 @@ def _train_seeds(cfg: TrainConfig, run_dir: str, seed_list: list[int],
     epoch_jit = jax.jit(jax.vmap(trainer.epoch, in_axes=(0, None) if flagged else 0),
                         donate_argnums=0)
 
-    def epoch_fn(state, evaluate_now: bool):
-        return epoch_jit(state, jnp.asarray(evaluate_now)) if flagged else epoch_jit(state)
+    # Every epoch takes the state on `placement`, fresh or restored, so that a resumed run
+    # lowers the very program a fresh one did and loads it from the compilation cache.
+    placement = SingleDeviceSharding(jax.local_devices()[0]) if sharding is None else sharding
     t0 = time.time()
-    state = wait_for(init_fn(keys, hp))
-    init_s = time.time() - t0
     # (no checkpoints folder at all for a run that keeps none)
     mgr = (checkpoint.manager(os.path.join(run_dir, "checkpoints"))
            if save_checkpoints or resume else None)
     start_epoch = 0
+    state_spec = jax.tree.map(lambda s: jax.ShapeDtypeStruct(s.shape, s.dtype, sharding=placement),
+                              jax.eval_shape(init_fn, keys, hp))
     if resume:
-        restored, step = checkpoint.restore(mgr, state)
+        # A resumed run needs init's shapes, not its warm-up: the checkpoint holds the state.
+        blank = checkpoint.blank_target(state_spec, placement)
+        restored, step = checkpoint.restore(mgr, blank)
+        del blank
         if restored is None:
             raise ValueError(f"--resume {run_dir!r}: no checkpoint found in {run_dir}/checkpoints")
-        state, start_epoch = restored, int(step)
-        if sharding is not None:
-            state = jax.device_put(state, sharding)
+        state, start_epoch = jax.device_put(restored, placement), int(step)
+    else:
+        # dispatched, not waited for: the warm-up runs while the epoch compiles
+        state = jax.device_put(init_fn(keys, hp), placement)
+    t_compile = time.time()
+    epoch_compiled = epoch_jit.lower(
+        *((state_spec, jnp.asarray(True)) if flagged else (state_spec,))).compile()
+    epoch_compile_s = time.time() - t_compile
+
+    def epoch_fn(state, evaluate_now: bool):
+        return (epoch_compiled(state, jnp.asarray(evaluate_now)) if flagged
+                else epoch_compiled(state))
+    state = wait_for(state)
+    init_s = time.time() - t0
     writer = MetricsWriter(run_dir, keep_through_epoch=start_epoch if resume else None)
     clock_offset = _clock_at(writer.rows, run_dir, start_epoch) if resume else 0.0
     segments = _previous_segments(run_dir) if resume else []
@@ -416,7 +431,7 @@ def _train_seeds(cfg: TrainConfig, run_dir: str, seed_list: list[int],
 
         bar = tqdm(total=trainer.num_epochs, initial=start_epoch, unit="epoch",
                    desc=f"{cfg.env} x{len(seed_list)} seeds")
-    compile_s, stopped, epoch_s, early, interrupted = 0.0, False, [], None, False
+    stopped, epoch_s, early, interrupted = False, [], None, False
     epochs_done = start_epoch
     last_checkpoint = start_epoch if resume else None
     announced, last_success = [], "-"
@@ -444,17 +459,15 @@ def _train_seeds(cfg: TrainConfig, run_dir: str, seed_list: list[int],
                 metrics = {k: v for k, v in metrics.items() if not k.startswith("eval/")}
             dt = time.time() - t_ep
             epoch_s.append(round(dt, 3))
-            if ep == start_epoch:
-                compile_s = dt
             process_s = time.time() - t0
             metrics["time/process_s"] = np.full(len(seed_list), round(process_s, 3))
             if clock_offset is not None:
                 metrics["time/wall_s"] = np.full(len(seed_list),
                                                  round(clock_offset + process_s, 3))
-            # Stop when another epoch like this one would overrun the budget (the first epoch's
-            # time is mostly compilation, so it does not predict the next one); after the last
-            # epoch there is no other to stop before.
-            out_of_time = ep + 1 < last and would_overrun(dt if ep > start_epoch else 0.0)
+            # Stop when another epoch like this one would overrun the budget (the program was
+            # compiled before the first epoch, so each epoch's time predicts the next); after
+            # the last epoch there is no other to stop before.
+            out_of_time = ep + 1 < last and would_overrun(dt)
             rows = writer.write_epoch(ep + 1, metrics, seed_list)
             epochs_done = ep + 1
             if graph_every and (epochs_done % graph_every == 0 or epochs_done == last):
@@ -499,13 +512,15 @@ def _train_seeds(cfg: TrainConfig, run_dir: str, seed_list: list[int],
     writer.close()
     if mgr is not None:
         mgr.close()
-    result = RunResult(run_dir, writer.rows, epochs_done, stopped, time.time() - t0, compile_s,
+    result = RunResult(run_dir, writer.rows, epochs_done, stopped, time.time() - t0, init_s,
                        interrupted)
     info = {"device": jax.devices()[0].device_kind, "platform": jax.devices()[0].platform,
             "num_devices": jax.local_device_count(), "jax": jax.__version__,
             "git_sha": sha,
             "cpu_count": os.cpu_count(),
-            "wall_s": round(result.wall_s, 1), "first_epoch_s_incl_compile": round(compile_s, 1),
+            "wall_s": round(result.wall_s, 1), "startup_s": round(init_s, 1),
+            "epoch_compile_s": round(epoch_compile_s, 1),
+            # (= startup_s, the name runs before startup_s read it by)
             "init_s_incl_compile_and_warmup": round(init_s, 1), "epoch_s": epoch_s,
             "steps_per_epoch_per_seed": trainer.steps_per_epoch,
             "epochs_done": epochs_done, "seeds": seed_list, "resumed": resume,

@@ -107,6 +107,21 @@ def read_run(run_dir: str) -> Run:
                [steps_to(rows, s) for s in meta["seeds"]])
 
 
+def _startup_text(info: dict) -> str:
+    """What the (last) process spent before training: since `startup_s`, init (or restoring
+    the checkpoint) and compiling the epoch ahead of the first epoch; before it, the first
+    epoch with the compile in it."""
+    if "startup_s" in info:
+        what = ("restoring the checkpoint" if info.get("resumed")
+                else "init with its warm-up episodes")
+        return (f"(start-up of the last process: {what} and compiling or loading the "
+                f"programs, {info['startup_s']:.0f} s)")
+    if info.get("resumed"):
+        return ("(the last process's first epoch, incl. restoring the checkpoint and compiling "
+                f"or loading the programs: {info['first_epoch_s_incl_compile']:.0f} s)")
+    return f"(first epoch incl. compile {info['first_epoch_s_incl_compile']:.0f} s)"
+
+
 def steady_epoch_seconds(rows: list[dict]) -> tuple[list[float], list[float]]:
     """Seconds each epoch took, from its rows' time/process_s, but for the first epoch of each
     process (compiling, or restoring a checkpoint): (epochs that ended with the evaluation,
@@ -159,10 +174,7 @@ def summarize(run_dir: str) -> str:
         f"- card: {card}, seeds: {len(meta['seeds'])} at once, "
         f"env steps per seed: {steps:,} of the {cfg['total_env_steps']:,} budget "
         f"({last_epoch} epochs), wall-clock: {_wall_text(info, clock, last_epoch)} "
-        + (f"(the last process's first epoch, incl. restoring the checkpoint and compiling or "
-           f"loading the programs: {info['first_epoch_s_incl_compile']:.0f} s)"
-           if info.get("resumed") else
-           f"(first epoch incl. compile {info['first_epoch_s_incl_compile']:.0f} s)"),
+        + _startup_text(info),
         f"- settings (config.json): num_envs {cfg['num_envs']}, "
         f"updates/env step {cfg['updates_per_env_step']}, batch {cfg['batch_size']}, "
         f"tau_t {cfg['tau_t']}, {_graph_text(cfg)}, "

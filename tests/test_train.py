@@ -492,9 +492,13 @@ def test_cli_train_writes_config_metrics_and_plots(tmp_path, capsys, monkeypatch
     assert res.returncode == 0, res.stderr[-2000:]
     epochs = [json.loads(line)["epoch"] for line in open(out / "metrics.jsonl")]
     assert epochs == [1, 2], epochs  # epoch 0 is the warm-up
-    # ... loading init and epoch from the compilation cache the first run wrote (conftest's)
-    cache = json.load(open(out / "run_info.json"))["compilation_cache"]
-    assert cache["dir"] == os.environ["JAX_COMPILATION_CACHE_DIR"] and cache["hits"] >= 2, cache
+    # ... loading the epoch from the compilation cache the first run wrote (conftest's); init
+    # is not run at all (its one new program is the zeros it restores into)
+    info = json.load(open(out / "run_info.json"))
+    cache = info["compilation_cache"]
+    assert cache["dir"] == os.environ["JAX_COMPILATION_CACHE_DIR"] and cache["hits"] >= 1, cache
+    assert cache["misses"] <= 1, cache
+    assert 0 <= info["epoch_compile_s"] <= info["startup_s"] < info["wall_s"], info
     # SIGTERM (a scheduler's stop) ends a run after the epoch in progress, checkpointed: exit
     # 130, the rows kept and run_info.json saying why, with every process of the run and a
     # clock that went on. (no checkpoint is due otherwise, so the stop's is the only one)
