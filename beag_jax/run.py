@@ -395,10 +395,13 @@ def _train_seeds(cfg: TrainConfig, run_dir: str, seed_list: list[int],
     mgr = (checkpoint.manager(os.path.join(run_dir, "checkpoints"))
            if save_checkpoints or resume else None)
     start_epoch = 0
-    state_spec = jax.tree.map(lambda s: jax.ShapeDtypeStruct(s.shape, s.dtype, sharding=placement),
-                              jax.eval_shape(init_fn, keys, hp))
+
+    def on_placement(spec):
+        return jax.tree.map(lambda s: jax.ShapeDtypeStruct(s.shape, s.dtype, sharding=placement),
+                            spec)
     if resume:
         # A resumed run needs init's shapes, not its warm-up: the checkpoint holds the state.
+        state_spec = on_placement(jax.eval_shape(init_fn, keys, hp))
         blank = checkpoint.blank_target(state_spec, placement)
         restored, step = checkpoint.restore(mgr, blank)
         del blank
@@ -406,8 +409,10 @@ def _train_seeds(cfg: TrainConfig, run_dir: str, seed_list: list[int],
             raise ValueError(f"--resume {run_dir!r}: no checkpoint found in {run_dir}/checkpoints")
         state, start_epoch = jax.device_put(restored, placement), int(step)
     else:
-        # dispatched, not waited for: the warm-up runs while the epoch compiles
-        state = jax.device_put(init_fn(keys, hp), placement)
+        # traced once, dispatched and not waited for: the warm-up runs while the epoch compiles
+        init_lowered = init_fn.lower(keys, hp)
+        state_spec = on_placement(init_lowered.out_info)
+        state = jax.device_put(init_lowered.compile()(keys, hp), placement)
     t_compile = time.time()
     epoch_compiled = epoch_jit.lower(
         *((state_spec, jnp.asarray(True)) if flagged else (state_spec,))).compile()

@@ -573,6 +573,11 @@ def benchmark_tables() -> tuple[list[str], list[str]]:
           ["env", "physics", "seeds", "num_envs", "updates_per_env_step", "batch", "xla_flags"],
           ["env_steps_per_s", "jit_s", "share_learner", "share_physics", "share_eval",
            "share_planner_and_rest"], missing={"physics": "mjx"})
+    table("Start-up of a training process (`bench_startup.py`: from `train_run`'s call to its "
+          "first epoch's end, less the next epoch's time; no compilation cache; every row "
+          "kept, by the time it was measured, for A/B runs that alternate commits):",
+          "train_startup", ["env", "seeds", "num_envs", "warmup_episodes", "resumed", "time"],
+          ["to_first_epoch_end_s", "next_epoch_s", "startup_s"])
     table("Seed sweep over devices and processes (one machine; `bench_scaling.py`):",
           "sweep_scaling", ["env", "seeds", "processes", "devices_per_process"],
           ["env_steps_per_s", "startup_s", "barrier_and_merge_s", "wall_s"])
