@@ -150,6 +150,13 @@ def _draw_walls(ax, walls: np.ndarray | None) -> None:
         ax.add_patch(mpatches.Rectangle((x0, y0), x1 - x0, y1 - y0, color="0.6"))
 
 
+def refined_nodes(snap: dict) -> np.ndarray:
+    """(num_nodes,) bool: nodes on a finer interval than the snapshot's coarsest (Algorithm 6
+    made them, or halved theirs)."""
+    interval = snap["interval"][:int(snap["num_nodes"])]
+    return interval < interval.max() - 1e-6
+
+
 def draw_graph(ax, snap: dict, walls: np.ndarray | None, title: str = ""):
     """One graph snapshot: edges, nodes (reached / untried / cut), refined nodes larger."""
     n = int(snap["num_nodes"])
@@ -160,8 +167,7 @@ def draw_graph(ax, snap: dict, walls: np.ndarray | None, title: str = ""):
         ax.plot([a[0], b[0]], [a[1], b[1]], color="0.8", lw=0.5, zorder=1)
     cut = snap["cut"][:n]
     reached = snap["successes"][:n] > 0
-    refined = snap["interval"][:n] < snap["interval"][:n].max() - 1e-6
-    size = np.where(refined, 8, 16)
+    size = np.where(refined_nodes(snap), 8, 16)
     ax.scatter(*pos[~cut & ~reached].T, s=size[~cut & ~reached], c="tab:blue", label="untried",
                zorder=2)
     ax.scatter(*pos[reached].T, s=size[reached], c="tab:green", label="reached", zorder=3)
@@ -301,7 +307,7 @@ def seeds_graph_figure(run_dir: str, walls: np.ndarray | None = None, max_seeds:
     for ax, seed in zip(axes, seeds, strict=True):
         snap = load_graph_snapshot(files[-1], seed)
         n = int(snap["num_nodes"])
-        refined = int(np.sum(snap["interval"][:n] < snap["interval"][:n].max() - 1e-6))
+        refined = int(np.sum(refined_nodes(snap)))
         result = f"success {success[seed]:.1f}, " if seed in success else ""
         draw_graph(ax, snap, walls, f"seed {seed}: {result}{n} nodes, {refined} refined\n"
                    f"epoch {int(snap['epoch'])}, {int(snap['env_steps']):,} env steps")
