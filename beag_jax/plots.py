@@ -195,7 +195,7 @@ def load_graph_snapshot(path: str, seed: int | None = None) -> dict:
     return {**{k: v[i] for k, v in snap.items()}, "epoch": epoch, "seed": seeds[i]}
 
 
-def _graph_files(run_dir: str) -> list[str]:
+def graph_files(run_dir: str) -> list[str]:
     return sorted(glob.glob(os.path.join(run_dir, "graphs", "epoch_*.npz")))
 
 
@@ -206,7 +206,7 @@ def _seed_text(snap: dict) -> str:
 def graph_figure(run_dir: str, walls: np.ndarray | None = None, out: str | None = None,
                  seed: int | None = None):
     """graph.png: one seed's graph (default the run's first) at up to 4 epochs."""
-    files = _graph_files(run_dir)
+    files = graph_files(run_dir)
     if not files:
         return None
     pick = files if len(files) <= 4 else [files[i] for i in np.linspace(0, len(files) - 1, 4)
@@ -224,7 +224,7 @@ def graph_figure(run_dir: str, walls: np.ndarray | None = None, out: str | None 
 def attempts_figure(run_dir: str, walls: np.ndarray | None = None, out: str | None = None,
                     seed: int | None = None):
     """attempts.png: where one seed's subgoal attempts went, at the last snapshot."""
-    files = _graph_files(run_dir)
+    files = graph_files(run_dir)
     if not files:
         return None
     snap = load_graph_snapshot(files[-1], seed)
@@ -296,7 +296,7 @@ def seeds_graph_figure(run_dir: str, walls: np.ndarray | None = None, max_seeds:
     """graph_seeds.png: every seed's graph (the first `max_seeds`) at the last snapshot, with
     its last evaluation success and refinements, so a seed stuck behind its cut nodes shows
     beside the ones that got through. None for a one-seed run or snapshots of one seed."""
-    files = _graph_files(run_dir)
+    files = graph_files(run_dir)
     if not files or "seeds" not in np.load(files[-1]).files:
         return None
     seeds = [int(s) for s in np.load(files[-1])["seeds"]][:max_seeds]
@@ -362,7 +362,7 @@ def plot_run(run_dir: str, walls: np.ndarray | None = None, seed: int | None = N
     """A run's plots. `seed` draws that seed's graph into graph_seed<S>.png and
     attempts_seed<S>.png (graph.png and attempts.png: the run's first seed)."""
     tag = "" if seed is None else f"_seed{seed}"
-    for f in _graph_files(run_dir) if seed is not None else ():
+    for f in graph_files(run_dir) if seed is not None else ():
         load_graph_snapshot(f, seed)  # a seed some snapshot lacks: refused before drawing
     outs = [success_curve(run_dir)]
     outs += [p for p in (graph_figure(run_dir, walls, os.path.join(run_dir, f"graph{tag}.png"),

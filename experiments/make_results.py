@@ -22,9 +22,9 @@ from typing import NamedTuple
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-from beag_jax import logs  # noqa: E402
+from beag_jax import logs, plots  # noqa: E402
 from beag_jax.logs import epoch_clock, evaluated, last_evaluated, read_rows  # noqa: E402
-from beag_jax.plots import compare_figure, gradient_steps, load_graph_snapshot  # noqa: E402
+from beag_jax.plots import compare_figure, gradient_steps  # noqa: E402
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SPEED_FILE = "benchmarks/RESULTS.md"  # every speed table; the README keeps the targets
@@ -321,16 +321,16 @@ def first_open_space_cut(run_dir: str, seed: int, first_seed: int, layout) -> in
     (`OPEN_SPACE_MARGIN`), None if none has; "-" where the snapshots do not hold `seed`
     (written before they kept every seed, they hold the run's `first_seed`) or the env has
     no maze layout."""
-    files = sorted(glob.glob(os.path.join(run_dir, "graphs", "epoch_*.npz")))
+    files = plots.graph_files(run_dir)
     if layout is None or not files:
         return "-"
     for path in files:
         try:
-            g = load_graph_snapshot(path, seed)
+            g = plots.load_graph_snapshot(path, seed)
         except ValueError:
             if seed != first_seed:
                 return "-"
-            g = load_graph_snapshot(path)
+            g = plots.load_graph_snapshot(path)
         n = int(g["num_nodes"])
         cut = np.asarray(g["cut"][:n], bool)
         if np.any(cut & layout.free_space(np.asarray(g["pos"][:n]), margin=OPEN_SPACE_MARGIN)):
