@@ -96,6 +96,14 @@ class TrainConfig:
     refine_trigger: str = "path"
     """'path': refine when no path avoids V_u (the paper); 'released': the released
     expand(), which refines every failed node when no untried node borders a reached one."""
+    replan_after_refinement: bool = False
+    """Algorithm 5 refines and searches again within one FindPath, so no env walks a path
+    through V_u on the refined graph. Here FindPath's refinement requests are served at the
+    next weight refresh; True then also flags for replanning (after timeouts, at most
+    max_replans_per_step a step) every env still walking a path that needed a cut node, so it
+    gets a path on the refined graph within weight_refresh_steps instead of timing out on the
+    cut node (up to tau_t steps). False (the behaviour of every run so far): such an env keeps
+    its path. Untested on AntMaze, hence not yet the default."""
     max_replans_per_step: int = 16
     """At most this many envs of a seed get a new FindPath in one vector step (timeouts before
     envs sitting at g); every env plans at episode start. Bounds the planner's cost per step."""
@@ -225,6 +233,9 @@ class TrainConfig:
                      "max_replans_per_step"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name}={getattr(self, name)}; must be >= 1")
+        for name in ("permanent_cut", "replan_after_refinement", "stop_on_nonfinite"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"{name}={getattr(self, name)!r}; must be True or False")
         if self.warmup_episodes < 1:
             raise ValueError(f"warmup_episodes={self.warmup_episodes}; must be >= 1 (the "
                              "learner samples finished episodes)")

@@ -188,6 +188,15 @@ def replan_where_needed(find_path, graph, tracker: Tracker, env_state, cap: int 
     return skip_unless(jnp.any(take), serve, (tracker, jnp.zeros((), jnp.int32)))
 
 
+def replan_paths_through_cut_nodes(tracker: Tracker, refined: jax.Array) -> Tracker:
+    """After a refinement (`refined`, () bool), flag for a new FindPath every env still walking
+    a path that needed a cut node (Algorithm 5 searches again on the refined graph); priority
+    1, below timeouts. `TrainConfig.replan_after_refinement`."""
+    walking = (tracker.path.status == P.STATUS_NEEDS_CUT) & (tracker.index < tracker.path.length)
+    return tracker.replace(replan=jnp.where(refined & walking, jnp.maximum(tracker.replan, 1),
+                                            tracker.replan))
+
+
 def run_updates(agent, agent_state: AgentState, sample: Callable, key: jax.Array,
                 n_updates: int, every: int, target_every: int):
     """`n_updates` TD3 steps on batches `sample(key)`, as one vector step's learning.
@@ -462,7 +471,11 @@ def make_train(cfg: TrainConfig, env, make_distance_fn: MakeDistanceFn | None = 
 
         def run_chunk(carry, c):
             ts, env_state, tracker = carry
+            refinements = ts.graph.num_refinements
             ts = refresh_weights(apply_refinements(ts))
+            if cfg.replan_after_refinement:
+                tracker = replan_paths_through_cut_nodes(
+                    tracker, ts.graph.num_refinements > refinements)
             carry, (m, sm) = jax.lax.scan(
                 train_step, batched_like((ts, env_state, tracker), ts.key),
                 c * chunk + jnp.arange(chunk))
@@ -639,4 +652,4 @@ def make_train(cfg: TrainConfig, env, make_distance_fn: MakeDistanceFn | None = 
 
 
 __all__ = ["TRACED_FIELDS", "HParams", "MakeDistanceFn", "TrainState", "Trainer", "Tracker",
-           "default_hparams", "make_train", "run_updates"]
+           "default_hparams", "make_train", "replan_paths_through_cut_nodes", "run_updates"]

@@ -188,6 +188,8 @@ def test_evaluation_does_not_change_training_state(compiled):
     ({"physics": "mujoco"}, "physics"),  # nor here
     ({"physics_threads": 2}, "physics_threads"),  # C MuJoCo's pool, without C MuJoCo
     ({"constant_weight": -1.0}, "constant_weight=-1.0"),
+    ({"permanent_cut": "no"}, "permanent_cut='no'; must be True or False"),
+    ({"replan_after_refinement": 1}, "replan_after_refinement=1"),
 ])
 def test_bad_configs_are_refused_before_compiling(kw, field):
     cfg = tiny(**kw)
@@ -889,6 +891,46 @@ def test_the_trainer_counts_the_refinements_its_paths_request():
         before = requests
     assert np.all(requests > 0) and np.any(refinements > 0)
     assert np.all(np.asarray(m["graph/nodes"])[refinements > 0] > 36)
+
+
+def test_after_a_refinement_envs_walking_a_path_through_v_u_replan():
+    """Hand-made tracker of 4 envs: env 0 walks a path that needed a cut node, env 1 had one but
+    has walked past its last node (it chases g), env 2 a clean path, env 3 a path through V_u
+    with a timeout already flagged (priority 2 stays). Only a refinement flags, and only env 0."""
+    import jax.numpy as jnp
+
+    from beag_jax import planner as P
+    from beag_jax.train import replan_paths_through_cut_nodes
+
+    tr = _tracker_for_counting(4, 3)
+    needs, clean = P.STATUS_NEEDS_CUT, P.STATUS_CLEAN
+    tr = tr.replace(
+        path=tr.path._replace(status=jnp.array([needs, needs, clean, needs], jnp.int32),
+                             length=jnp.array([1, 1, 1, 1], jnp.int32)),
+        index=jnp.array([0, 1, 0, 0], jnp.int32), replan=jnp.array([0, 0, 0, 2], jnp.int32))
+    np.testing.assert_array_equal(
+        replan_paths_through_cut_nodes(tr, jnp.array(False)).replan, [0, 0, 0, 2])
+    np.testing.assert_array_equal(
+        replan_paths_through_cut_nodes(tr, jnp.array(True)).replan, [1, 0, 0, 2])
+
+
+def test_replanning_after_a_refinement_reaches_the_trainer():
+    """tau_t = 3, tau_n = 0 (the refinement test's setting): with the flag on, the envs walking
+    paths through V_u when the first refinement lands replan, so the runs part in the second
+    epoch (the first refinement lands at its first chunk's end); off is the default."""
+    assert not tiny().replan_after_refinement
+
+    def two_epochs(flag):
+        cfg = tiny(tau_t=3, tau_n=0, replan_after_refinement=flag)
+        tr = make_train(cfg, _env(cfg))
+        state = jax.jit(jax.vmap(tr.init))(seed_keys(0, [0]))
+        epoch = jax.jit(jax.vmap(tr.epoch))
+        state, m = epoch(state)
+        assert np.asarray(m["graph/refinements"])[0] > 0
+        return epoch(state)[0]
+
+    off, on = two_epochs(False), two_epochs(True)
+    assert not np.array_equal(np.asarray(off.graph.attempts), np.asarray(on.graph.attempts))
 
 
 def test_round_failures_count_the_most_failing_env_per_node():
