@@ -12,7 +12,8 @@ Callers `jax.jit(jax.vmap(...))` over seed keys; nothing leaves the device insid
 
 Inside an episode the `num_envs` environments of a seed share one graph. Every env gets a
 FindPath at episode start. Each vector step:
-1. envs flagged for replanning (timeout or path slots used up first, then reached g) get a new
+1. envs flagged for replanning (timeout or path slots used up first, then reached g, or with
+   `replan_after_refinement` a path through V_u once a refinement landed) get a new
    FindPath (Algorithm 5) on the shared graph and their own per-episode removals H'; at most
    `max_replans_per_step` of them per step, so the planner's per-step cost does not grow with
    `num_envs` (under `vmap`, "only when needed" would otherwise mean every env every step);
