@@ -233,7 +233,7 @@ class TrainConfig:
                      "max_replans_per_step"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name}={getattr(self, name)}; must be >= 1")
-        for name in ("permanent_cut", "replan_after_refinement", "stop_on_nonfinite"):
+        for name in (f.name for f in dataclasses.fields(self) if f.type == "bool"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name}={getattr(self, name)!r}; must be True or False")
         if self.warmup_episodes < 1:
