@@ -1,9 +1,10 @@
 """Host side of a run: run directory, epoch loop with progress, metrics, graphs, checkpoints.
 
-The host only steps through epochs: `jit(vmap(trainer.epoch))` with the state donated, then
-writes that epoch's rows. Seeds are sharded over all local devices when more than one is visible
-(a 1-D `jax.sharding.Mesh` over the seed axis); seed i always uses key fold_in(key(base), i),
-so its result does not depend on how many seeds or devices ran beside it.
+The host only steps through epochs: `jit(vmap(trainer.epoch))` with the state donated and,
+after the epochs that evaluate, `jit(vmap(trainer.evaluate))`, then writes that epoch's rows.
+Seeds are sharded over all local devices when more than one is visible (a 1-D
+`jax.sharding.Mesh` over the seed axis); seed i always uses key fold_in(key(base), i), so its
+result does not depend on how many seeds or devices ran beside it.
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ import functools
 import json
 import os
 import subprocess
+import threading
 import time
 
 import jax
@@ -283,6 +285,37 @@ def compilation_cache_counter():
                     **{k: _cache_events[k] - start[k] for k in start}}
 
 
+class Compiling:
+    """`lowered.compile()` on a thread of its own: XLA compiles without holding the GIL, so
+    several programs compile side by side while the host goes on (a fresh run dispatches its
+    warm-up as soon as init is compiled). `result()` waits for the program (raising what
+    compiling raised); `seconds` is how long compiling took (None until done). A daemon thread,
+    not a ThreadPoolExecutor, whose workers the interpreter's exit would wait for: Ctrl-C
+    during start-up ends the process without waiting for the compiles."""
+
+    def __init__(self, lowered):
+        self.seconds = None
+        self._done = threading.Event()
+        self._out = self._error = None
+        threading.Thread(target=self._compile, args=(lowered,), daemon=True,
+                         name="beag-compile").start()
+
+    def _compile(self, lowered):
+        t = time.perf_counter()
+        try:
+            self._out = lowered.compile()
+        except BaseException as e:  # handed to result()'s caller
+            self._error = e
+        self.seconds = time.perf_counter() - t
+        self._done.set()
+
+    def result(self):
+        self._done.wait()
+        if self._error is not None:
+            raise self._error
+        return self._out
+
+
 def wait_for(tree, while_waiting=None, max_sleep_s: float = 0.05):
     """Block until every array in `tree` is computed, in short sleeps, calling
     `while_waiting()` between them: train_run says there that a stop was heard while an epoch,
@@ -381,11 +414,12 @@ def _train_seeds(cfg: TrainConfig, run_dir: str, seed_list: list[int],
     keys, hp = jax.device_put((keys, hp), jax.local_devices()[0] if sharding is None else sharding)
     cache_use = compilation_cache_counter()
     init_fn = jax.jit(jax.vmap(trainer.init))
-    # With eval_every 1 the program takes no flag (every epoch evaluates); otherwise whether to
-    # evaluate is the host's to say, one unbatched flag for every seed.
-    flagged = cfg.eval_every > 1
-    epoch_jit = jax.jit(jax.vmap(trainer.epoch, in_axes=(0, None) if flagged else 0),
+    # The epoch program trains only; the evaluation is its own program, run by the host after
+    # the epochs that evaluate (never changing the state), so the epoch program is smaller and
+    # the host decides after an epoch whether it is the last the time budget allows.
+    epoch_jit = jax.jit(jax.vmap(functools.partial(trainer.epoch, evaluate_now=False)),
                         donate_argnums=0)
+    eval_jit = jax.jit(jax.vmap(trainer.evaluate))
 
     # Every epoch takes the state on `placement`, fresh or restored, so that a resumed run
     # lowers the very program a fresh one did and loads it from the compilation cache.
@@ -399,28 +433,28 @@ def _train_seeds(cfg: TrainConfig, run_dir: str, seed_list: list[int],
     def on_placement(spec):
         return jax.tree.map(lambda s: jax.ShapeDtypeStruct(s.shape, s.dtype, sharding=placement),
                             spec)
+    # Programs are lowered here and compiled on threads (XLA compiles without the GIL), side by
+    # side: a fresh run's warm-up is dispatched as soon as init is compiled and runs while the
+    # epoch and the evaluation still compile; the first evaluation waits for its program.
     if resume:
+        if mgr.latest_step() is None:  # said before anything is compiled
+            raise ValueError(f"--resume {run_dir!r}: no checkpoint found in {run_dir}/checkpoints")
         # A resumed run needs init's shapes, not its warm-up: the checkpoint holds the state.
         state_spec = on_placement(jax.eval_shape(init_fn, keys, hp))
+    else:
+        init_lowered = init_fn.lower(keys, hp)
+        init_compiled = Compiling(init_lowered)
+        state_spec = on_placement(init_lowered.out_info)
+    epoch_compiled = Compiling(epoch_jit.lower(state_spec))
+    eval_compiled = Compiling(eval_jit.lower(state_spec))
+    if resume:
         blank = checkpoint.blank_target(state_spec, placement)
         restored, step = checkpoint.restore(mgr, blank)
         del blank
-        if restored is None:
-            raise ValueError(f"--resume {run_dir!r}: no checkpoint found in {run_dir}/checkpoints")
         state, start_epoch = jax.device_put(restored, placement), int(step)
-    else:
-        # traced once, dispatched and not waited for: the warm-up runs while the epoch compiles
-        init_lowered = init_fn.lower(keys, hp)
-        state_spec = on_placement(init_lowered.out_info)
-        state = jax.device_put(init_lowered.compile()(keys, hp), placement)
-    t_compile = time.time()
-    epoch_compiled = epoch_jit.lower(
-        *((state_spec, jnp.asarray(True)) if flagged else (state_spec,))).compile()
-    epoch_compile_s = time.time() - t_compile
-
-    def epoch_fn(state, evaluate_now: bool):
-        return (epoch_compiled(state, jnp.asarray(evaluate_now)) if flagged
-                else epoch_compiled(state))
+    else:  # dispatched and not waited for
+        state = jax.device_put(init_compiled.result()(keys, hp), placement)
+    epoch_fn = epoch_compiled.result()
     state = wait_for(state)
     init_s = time.time() - t0
     writer = MetricsWriter(run_dir, keep_through_epoch=start_epoch if resume else None)
@@ -436,7 +470,7 @@ def _train_seeds(cfg: TrainConfig, run_dir: str, seed_list: list[int],
 
         bar = tqdm(total=trainer.num_epochs, initial=start_epoch, unit="epoch",
                    desc=f"{cfg.env} x{len(seed_list)} seeds")
-    stopped, epoch_s, early, interrupted = False, [], None, False
+    stopped, epoch_s, eval_s, early, interrupted = False, [], [], None, False
     epochs_done = start_epoch
     last_checkpoint = start_epoch if resume else None
     announced, last_success = [], "-"
@@ -455,13 +489,25 @@ def _train_seeds(cfg: TrainConfig, run_dir: str, seed_list: list[int],
     try:
         for ep in range(start_epoch, last):
             t_ep = time.time()
-            # also the last epoch the time budget allows: its test after the epoch, made now
-            evaluate_now = cfg.evaluates_after(ep + 1, last) or (
-                ep > start_epoch and would_overrun(2 * epoch_s[-1]))
-            state, metrics = epoch_fn(state, evaluate_now)
-            metrics = jax.device_get(wait_for(metrics, announce_stop))
-            if not evaluate_now:  # (NaN there) the row of an epoch without evaluation
-                metrics = {k: v for k, v in metrics.items() if not k.startswith("eval/")}
+            state, metrics = epoch_fn(state)
+            # (the epoch program never evaluates: NaN there)
+            metrics = {k: v for k, v in jax.device_get(wait_for(metrics, announce_stop)).items()
+                       if not k.startswith("eval/")}
+            train_s = time.time() - t_ep
+            # Stop when going on, this epoch's evaluation if due and another epoch like this one
+            # evaluated, would overrun the budget (the programs were compiled before, so an
+            # epoch's time predicts the next); that last epoch is then evaluated. After the
+            # last epoch there is no other to stop before. An evaluation not yet timed is
+            # guessed at one round's time (its episodes are a round's sequential steps).
+            due = cfg.evaluates_after(ep + 1, last)
+            eval_guess = eval_s[-1] if eval_s else train_s / cfg.rounds_per_epoch
+            out_of_time = ep + 1 < last and would_overrun(train_s + (1 + due) * eval_guess)
+            evaluate_now = due or out_of_time
+            if evaluate_now:
+                evaluate = eval_compiled.result()
+                t_eval = time.time()
+                metrics.update(jax.device_get(wait_for(evaluate(state), announce_stop)))
+                eval_s.append(round(time.time() - t_eval, 3))
             dt = time.time() - t_ep
             epoch_s.append(round(dt, 3))
             process_s = time.time() - t0
@@ -469,10 +515,6 @@ def _train_seeds(cfg: TrainConfig, run_dir: str, seed_list: list[int],
             if clock_offset is not None:
                 metrics["time/wall_s"] = np.full(len(seed_list),
                                                  round(clock_offset + process_s, 3))
-            # Stop when another epoch like this one would overrun the budget (the program was
-            # compiled before the first epoch, so each epoch's time predicts the next); after
-            # the last epoch there is no other to stop before.
-            out_of_time = ep + 1 < last and would_overrun(dt)
             rows = writer.write_epoch(ep + 1, metrics, seed_list)
             epochs_done = ep + 1
             if graph_every and (epochs_done % graph_every == 0 or epochs_done == last):
@@ -524,9 +566,12 @@ def _train_seeds(cfg: TrainConfig, run_dir: str, seed_list: list[int],
             "git_sha": sha,
             "cpu_count": os.cpu_count(),
             "wall_s": round(result.wall_s, 1), "startup_s": round(init_s, 1),
-            "epoch_compile_s": round(epoch_compile_s, 1),
+            "epoch_compile_s": round(epoch_compiled.seconds, 1),
+            "eval_compile_s": (round(eval_compiled.seconds, 1)
+                               if eval_compiled.seconds is not None else None),
             # (= startup_s, the name runs before startup_s read it by)
             "init_s_incl_compile_and_warmup": round(init_s, 1), "epoch_s": epoch_s,
+            "eval_s": eval_s,
             "steps_per_epoch_per_seed": trainer.steps_per_epoch,
             "epochs_done": epochs_done, "seeds": seed_list, "resumed": resume,
             "stopped_on_nonfinite": stopped, "stopped_early_reason": early,
