@@ -231,7 +231,8 @@ def _stop_on_signals():
     stops now: the epoch in progress is lost, the rows and checkpoints written before it are
     kept, and the process exits 130 without waiting for that epoch's program to end (a normal
     exit would wait for it, and forever for an epoch that hangs). Signals are heard while an
-    epoch runs, not while XLA compiles, which holds the interpreter until it is done."""
+    epoch runs and while the run's programs compile (on threads of their own, beag_jax.run's
+    `Compiling`: a Ctrl-C 30 s into an AntMaze-U start-up exited at once here)."""
     stop = _Stop()
 
     def on_sigterm(signum, frame):

@@ -643,11 +643,11 @@ real_make_train = run.make_train
 def stuck_from_the_second_epoch(cfg, env, make_distance_fn=None):
     trainer = real_make_train(cfg, env, make_distance_fn)
 
-    def epoch(state):  # a loop that never ends, heavy enough for XLA not to run it inline
-        x = jax.lax.while_loop(lambda c: (state.epoch >= 1) & (c[0] >= 0),
+    def epoch(state, evaluate_now=True):  # a loop that never ends, heavy enough for XLA not
+        x = jax.lax.while_loop(lambda c: (state.epoch >= 1) & (c[0] >= 0),  # to run it inline
                                lambda c: (c[0] + 1.0, jnp.tanh(c[1] @ c[1])),
                                (0.0, jnp.ones((128, 128))))[1]
-        state, metrics = trainer.epoch(state)
+        state, metrics = trainer.epoch(state, evaluate_now)
         metrics["eval/success"] = metrics["eval/success"] + jnp.where(x[0, 0] > 2, 1.0, 0.0)
         return state, metrics
 
@@ -1083,3 +1083,38 @@ def test_a_time_budget_stops_before_an_epoch_but_never_calls_a_finished_run_earl
     info = json.load(open(tmp_path / "one" / "run_info.json"))
     assert one.epochs_done == info["epochs_done"] == 1
     assert info["stopped_early_reason"] is None, info
+    # The epoch a budget stops after is evaluated, whether or not eval_every asked for it.
+    sparse = train_run(tiny(total_env_steps=80 + 3 * 80, eval_every=5), str(tmp_path / "sparse"),
+                       seeds=[0], progress=False, save_checkpoints=False, time_budget_s=budget)
+    assert sparse.epochs_done == 1 and "eval/success" in sparse.rows[-1]
+    assert len(json.load(open(tmp_path / "sparse" / "run_info.json"))["eval_s"]) == 1
+
+
+def test_resuming_a_run_without_checkpoints_is_refused_before_compiling(tmp_path, monkeypatch):
+    from beag_jax import run as run_mod
+
+    run_dir = str(tmp_path / "run")
+    train_run(tiny(), run_dir, seeds=[0], progress=False, save_checkpoints=False, max_epochs=1)
+
+    def no_compiling(lowered):
+        raise AssertionError("compiled before the missing checkpoint was said")
+
+    monkeypatch.setattr(run_mod, "Compiling", no_compiling)
+    with pytest.raises(ValueError, match="no checkpoint found"):
+        train_run(tiny(), run_dir, seeds=[0], progress=False, resume=True)
+
+
+def test_compiling_in_background_returns_the_program_or_its_error():
+    from beag_jax.run import Compiling
+
+    x = jnp.arange(3.0)
+    job = Compiling(jax.jit(lambda v: 2 * v).lower(x))
+    np.testing.assert_array_equal(job.result()(x), 2 * x)
+    assert job.seconds >= 0
+
+    class Broken:
+        def compile(self):
+            raise RuntimeError("XLA says no")
+
+    with pytest.raises(RuntimeError, match="XLA says no"):
+        Compiling(Broken()).result()
