@@ -1,5 +1,8 @@
-"""How long the trainer's two programs take to trace, lower and compile (nothing is run): the
-vmapped `init` (warm-up included) and `epoch`, for an env and preset, with the program's size.
+"""How long the trainer's programs take to trace, lower and compile (nothing is run), one after
+the other, as `train_run` builds them: the vmapped `init` (warm-up included), `epoch` (training
+only: `epoch_with_eval` False; rows before 2081389 compiled the epoch with the evaluation
+inside) and `evaluate`, for an env and preset, with each program's size. (`train_run` compiles
+them side by side on threads; the sum here is what one thread would pay.)
 
     python benchmarks/bench_compile.py --env antmaze-u --seeds 1 --num-envs 40 --out rows.jsonl
 
@@ -13,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import functools
 import os
 import sys
 import time
@@ -54,7 +58,10 @@ def main():
     t0 = time.perf_counter()
     state = jax.eval_shape(jax.vmap(tr.init), keys)  # the epoch's input, traced not run
     fields = {"trace_init_shapes_s": round(time.perf_counter() - t0, 2)}
-    for name, fn, arg in (("init", jax.vmap(tr.init), keys), ("epoch", jax.vmap(tr.epoch), state)):
+    programs = (("init", jax.vmap(tr.init), keys),
+                ("epoch", jax.vmap(functools.partial(tr.epoch, evaluate_now=False)), state),
+                ("eval", jax.vmap(tr.evaluate), state))
+    for name, fn, arg in programs:
         t0 = time.perf_counter()
         lowered = jax.jit(fn).lower(arg)
         t1 = time.perf_counter()
@@ -65,7 +72,8 @@ def main():
     emit([row("train_compile", env=a.env, preset=a.preset, seeds=a.seeds, num_envs=a.num_envs,
               updates_per_env_step=cfg.updates_per_env_step,
               integrator=cfg.integrator or "default", cache_dir=a.cache_dir,
-              cache_hits=cache_use()["hits"] if a.cache_dir else None, **fields)], a.out)
+              cache_hits=cache_use()["hits"] if a.cache_dir else None, epoch_with_eval=False,
+              **fields)], a.out)
 
 
 if __name__ == "__main__":

@@ -563,11 +563,13 @@ def benchmark_tables() -> tuple[list[str], list[str]]:
           ["run_ms", "find_path_ms_same_window", "scipy_over_find_path"])
     table("Trainer programs' trace / lower / compile seconds (`bench_compile.py`, nothing run; "
           "cache_hits: programs loaded from JAX's persistent compilation cache, 0 = a cold "
-          "cache, `-` = cache off):",
-          "train_compile", ["env", "seeds", "num_envs", "cache_hits"],
+          "cache, `-` = cache off; epoch_with_eval: the epoch program held the evaluation, as "
+          "before 2081389, or it is a program of its own, `eval_*`):",
+          "train_compile", ["env", "seeds", "num_envs", "cache_hits", "epoch_with_eval"],
           ["trace_init_shapes_s", "init_lower_s", "init_compile_s", "epoch_lower_s",
-           "epoch_compile_s", "epoch_stablehlo_mchars"], per_commit=True,
-          missing={"cache_hits": "-"})
+           "epoch_compile_s", "epoch_stablehlo_mchars", "eval_lower_s", "eval_compile_s"],
+          per_commit=True, missing={"cache_hits": "-", "epoch_with_eval": True,
+                                    "eval_lower_s": "-", "eval_compile_s": "-"})
     table("Training epoch end to end (xla_flags: XLA_FLAGS as the row ran, `-` = not recorded; "
           "see envs/xla_cpu.py):", "train_epoch",
           ["env", "physics", "seeds", "num_envs", "updates_per_env_step", "batch", "xla_flags"],
