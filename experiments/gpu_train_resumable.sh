@@ -22,5 +22,9 @@ else
 fi
 python3 -m beag_jax.cli train "${args[@]}" 2>&1 | grep -v -i -E "warn|warp" | tr '\r' '\n' \
   | tail -25
+# this process's start-up and compile seconds, in the call's output as well as in the pack
+python3 -c "import json, sys; d = json.load(open(sys.argv[1])); print({k: d.get(k) for k in (
+    'startup_s', 'epoch_compile_s', 'eval_compile_s', 'compilation_cache', 'epoch_s', 'eval_s')})" \
+  $run/run_info.json 2>/dev/null
 pack_run "$name"
 du -sh $run
