@@ -564,8 +564,10 @@ def benchmark_tables() -> tuple[list[str], list[str]]:
     table("Trainer programs' trace / lower / compile seconds (`bench_compile.py`, nothing run; "
           "cache_hits: programs loaded from JAX's persistent compilation cache, 0 = a cold "
           "cache, `-` = cache off; epoch_with_eval: the epoch program held the evaluation, as "
-          "before 2081389, or it is a program of its own, `eval_*`):",
-          "train_compile", ["env", "seeds", "num_envs", "cache_hits", "epoch_with_eval"],
+          "before 2081389, or it is a program of its own, `eval_*`; xla_flags: XLA_FLAGS as "
+          "the row ran, `--xla_gpu_autotune_level=0` = XLA's GPU autotuning off):",
+          "train_compile", ["env", "seeds", "num_envs", "cache_hits", "epoch_with_eval",
+                            "xla_flags"],
           ["trace_init_shapes_s", "init_lower_s", "init_compile_s", "epoch_lower_s",
            "epoch_compile_s", "epoch_stablehlo_mchars", "eval_lower_s", "eval_compile_s"],
           per_commit=True, missing={"cache_hits": "-", "epoch_with_eval": True,
