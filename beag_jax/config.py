@@ -20,7 +20,7 @@ from beag_jax.planner import PlannerConfig
 
 EDGE_WEIGHTS = ("critic", "euclidean", "constant")
 REFINE_TRIGGERS = ("path", "released")
-FAILURE_RULES = ("per_round", "per_env")
+FAILURE_RULES = ("per_round", "per_env", "per_tau_t")
 PRESETS = ("paper", "released-code")
 
 
@@ -79,12 +79,14 @@ class TrainConfig:
     a node that others reach later in the round, and FindPath routes through V_u until a
     refinement lands. True (released code): it stays cut until refined."""
     failure_rule: str = "per_env"
-    """How the failures of parallel envs add up in n^a (Algorithm 1); with one env both rules
-    are Algorithm 1's count. 'per_env': every env's timeout counts (num_envs envs timing out
+    """How the failures of parallel envs add up in n^a (Algorithm 1); with one env every rule
+    is Algorithm 1's count. 'per_env': every env's timeout counts (num_envs envs timing out
     on a node together add num_envs). 'per_round': a round of num_envs parallel episodes adds,
     per node, the most times any one env failed it in that round, so tau_n spans several
-    rounds of learning; cuts then come later, of unreachable nodes too (README: measured on
-    the point maze, where it learned slower; untested on AntMaze)."""
+    rounds of learning; cuts then come later, of unreachable nodes too (README: slower on the
+    point maze, and on AntMaze-U no seed of five reached 0.9). 'per_tau_t': a node's failure
+    counts only once tau_t steps have passed since its last counted one, the fastest one env
+    can fail it, so tau_n failures span tau_n x tau_t steps of learning (README)."""
     reach_radius: float | None = None
     """A waypoint is reached within this distance; None = the env's delta_r (0.5 Ant)."""
     edge_weights: str = "critic"

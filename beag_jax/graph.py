@@ -299,8 +299,9 @@ def record_outcomes(
 
 
 def count_per_node(node: jax.Array, flag: jax.Array, n: int) -> jax.Array:
-    """(N,) int32: how many of the events (node (B,), flag (B,) bool) fall on each node."""
-    return jnp.zeros(n, jnp.int32).at[jnp.where(flag, node, n)].add(1, mode="drop")
+    """(N,) int32: how many of the events (node (B,), flag (B,) bool) fall on each node; an
+    event on no node (node -1) is dropped, not wrapped around to node N - 1."""
+    return jnp.zeros(n, jnp.int32).at[jnp.where(flag & (node >= 0), node, n)].add(1, mode="drop")
 
 
 def record_counts(

@@ -59,6 +59,8 @@ class Tracker:
     fails: jax.Array  # (E, N) int32, times each env failed each node this episode (per_round;
     #                   (E, 0) under per_env, which never reads it)
     round_fails: jax.Array  # (N,) int32, max over envs of `fails`: what n^a got this round
+    counted_at: jax.Array  # (N,) int32, step of the round at which each node's last failure
+    #                        counted (per_tau_t; (0,) under the other rules)
 
 
 TRACED_FIELDS = ("tau_n", "tau_t", "reach_radius")
@@ -141,6 +143,31 @@ def round_failures(tracker: Tracker, node: jax.Array, failed: jax.Array):
     round_fails = tracker.round_fails.at[at].max(mine, mode="drop")
     return (tracker.replace(fails=fails, round_fails=round_fails),
             round_fails - tracker.round_fails)
+
+
+NEVER_COUNTED = -(2**30)
+"""`Tracker.counted_at` of a node with no failure counted this round: any step is tau_t past it."""
+
+
+def paced_failures(tracker: Tracker, node: jax.Array, failed: jax.Array, t: jax.Array,
+                   tau_t: jax.Array):
+    """Failures to add to n^a under `failure_rule='per_tau_t'` (Algorithm 1 across envs).
+
+    With one env, two failures of a node are at least tau_t steps apart: each is a chase of
+    tau_t steps. This rule keeps that pace for num_envs envs: a node's failure counts only
+    once tau_t steps have passed since its last counted one, however many envs time out on it.
+    So tau_n failures span about tau_n x tau_t steps of learning, as in the paper, and cuts of
+    unreachable nodes are not held back by whole rounds (per_round). Across rounds the pace
+    holds without carrying state: no chase of a round can time out before its step tau_t.
+
+    Args: node (E,) int32, each env's waypoint; failed (E,) bool, it timed out this step;
+      t () int32, the step of the round; tau_t () int32.
+    Returns the tracker and the (N,) int32 failures to add this step (0 or 1 per node).
+    """
+    n = tracker.counted_at.shape[0]
+    due = (G.count_per_node(node, failed, n) > 0) & (t - tracker.counted_at >= tau_t)
+    counted_at = jnp.where(due, t, tracker.counted_at)
+    return tracker.replace(counted_at=counted_at), due.astype(jnp.int32)
 
 
 def skip_unless(pred, fn, operand):
@@ -430,6 +457,9 @@ def make_train(cfg: TrainConfig, env, make_distance_fn: MakeDistanceFn | None = 
                                                     on_node)
         if cfg.failure_rule == "per_round":
             tracker, failed = round_failures(tracker, node, timeout)
+        elif cfg.failure_rule == "per_tau_t":
+            tracker, failed = paced_failures(tracker, node, timeout & ~reached, t,
+                                             ts.hparams.tau_t)
         else:
             failed = G.count_per_node(node, timeout & ~reached, n)
         graph = G.record_counts(ts.graph, G.count_per_node(node, reached, n), failed,
@@ -450,6 +480,7 @@ def make_train(cfg: TrainConfig, env, make_distance_fn: MakeDistanceFn | None = 
         return (ts, next_state, tracker), (metrics, step_metrics)
 
     n_fails = n if cfg.failure_rule == "per_round" else 0
+    n_paced = n if cfg.failure_rule == "per_tau_t" else 0
 
     def fresh_tracker(num):
         p = cfg.planner.max_path_len
@@ -460,7 +491,8 @@ def make_train(cfg: TrainConfig, env, make_distance_fn: MakeDistanceFn | None = 
         return Tracker(path=empty, index=jnp.zeros(num, jnp.int32), timer=jnp.zeros(num, jnp.int32),
                        removed=jnp.zeros((num, n), bool), replan=jnp.ones(num, jnp.int32),
                        fails=jnp.zeros((num, n_fails), jnp.int32),
-                       round_fails=jnp.zeros(n_fails, jnp.int32))
+                       round_fails=jnp.zeros(n_fails, jnp.int32),
+                       counted_at=jnp.full(n_paced, NEVER_COUNTED, jnp.int32))
 
     def train_episode(ts: TrainState, _):
         key, key_reset = jax.random.split(ts.key)

@@ -711,7 +711,8 @@ def test_bounded_replanning_serves_highest_priority_first():
     tracker = Tracker(path=old, index=jnp.full(e, 1, jnp.int32), timer=jnp.full(e, 9, jnp.int32),
                       removed=jnp.zeros((e, n), bool),
                       replan=jnp.array([1, 0, 2, 1, 2], jnp.int32),
-                      fails=jnp.zeros((e, n), jnp.int32), round_fails=jnp.zeros(n, jnp.int32))
+                      fails=jnp.zeros((e, n), jnp.int32), round_fails=jnp.zeros(n, jnp.int32),
+                      counted_at=jnp.zeros(0, jnp.int32))
 
     def find_path(graph, start, goal, removed):  # marks the env it served by its start x
         i = start[0].astype(jnp.int32)
@@ -823,7 +824,8 @@ def test_replanning_skips_the_search_when_no_env_is_flagged():
                  length=jnp.ones(e, jnp.int32), cost=jnp.zeros(e), status=jnp.zeros(e, jnp.int32))
     tracker = Tracker(path=old, index=jnp.ones(e, jnp.int32), timer=jnp.full(e, 9, jnp.int32),
                       removed=jnp.zeros((e, n), bool), replan=jnp.zeros(e, jnp.int32),
-                      fails=jnp.zeros((e, n), jnp.int32), round_fails=jnp.zeros(n, jnp.int32))
+                      fails=jnp.zeros((e, n), jnp.int32), round_fails=jnp.zeros(n, jnp.int32),
+                      counted_at=jnp.zeros(0, jnp.int32))
     calls = []
 
     def find_path(graph, start, goal, removed):
@@ -864,13 +866,14 @@ def _tracker_for_counting(e, n):
     import jax.numpy as jnp
 
     from beag_jax import planner as P
-    from beag_jax.train import Tracker
+    from beag_jax.train import NEVER_COUNTED, Tracker
 
     path = P.Path(nodes=jnp.full((e, 1), -1, jnp.int32), waypoints=jnp.zeros((e, 1, 2)),
                   length=jnp.zeros(e, jnp.int32), cost=jnp.zeros(e), status=jnp.zeros(e, jnp.int32))
     return Tracker(path=path, index=jnp.zeros(e, jnp.int32), timer=jnp.zeros(e, jnp.int32),
                    removed=jnp.zeros((e, n), bool), replan=jnp.zeros(e, jnp.int32),
-                   fails=jnp.zeros((e, n), jnp.int32), round_fails=jnp.zeros(n, jnp.int32))
+                   fails=jnp.zeros((e, n), jnp.int32), round_fails=jnp.zeros(n, jnp.int32),
+                   counted_at=jnp.full(n, NEVER_COUNTED, jnp.int32))
 
 
 def test_the_trainer_counts_the_refinements_its_paths_request():
@@ -972,6 +975,50 @@ def test_round_failures_with_one_env_is_algorithm_1s_count():
         np.testing.assert_array_equal(added, want)
 
 
+def test_paced_failures_count_a_node_once_per_tau_t_steps():
+    """failure_rule='per_tau_t', hand-worked with tau_t = 3: three envs failing node 2 at step
+    3 add 1; node 2 again at steps 4 and 5 adds nothing (under tau_t since step 3), at step 6
+    adds 1; node 1's first failure counts at once (step 4), its next only at step 7."""
+    import jax.numpy as jnp
+
+    from beag_jax.train import NEVER_COUNTED, paced_failures
+
+    tr = _tracker_for_counting(3, 4)
+    steps = [  # (step, waypoint per env, timed out per env) -> failures added per node
+        (3, [2, 2, 2], [True, True, True], [0, 0, 1, 0]),
+        (4, [2, 1, 0], [True, True, False], [0, 1, 0, 0]),
+        (5, [2, 1, 3], [True, True, False], [0, 0, 0, 0]),
+        (6, [-1, 2, 2], [True, True, True], [0, 0, 1, 0]),
+        (7, [1, 0, 3], [True, False, True], [0, 1, 0, 1]),
+    ]
+    for t, node, failed, want in steps:
+        tr, added = paced_failures(tr, jnp.array(node, jnp.int32), jnp.array(failed),
+                                   jnp.int32(t), jnp.int32(3))
+        np.testing.assert_array_equal(added, want)
+    np.testing.assert_array_equal(tr.counted_at, [NEVER_COUNTED, 7, 6, 7])
+
+
+def test_paced_failures_with_one_env_is_algorithm_1s_count():
+    """With one env, failures of a node come at least tau_t + 1 steps apart (each is a chase
+    of more than tau_t steps, Algorithm 1's t_tr > tau_t), and then every one counts."""
+    import jax.numpy as jnp
+
+    from beag_jax.train import paced_failures
+
+    rng = np.random.default_rng(0)
+    tau_t = t = 4
+    tr = _tracker_for_counting(1, 6)
+    for _ in range(200):
+        node = rng.integers(-1, 6, size=1)
+        tr, added = paced_failures(tr, jnp.array(node, jnp.int32), jnp.array([True]),
+                                   jnp.int32(t), jnp.int32(tau_t))
+        want = np.zeros(6, int)
+        if node[0] >= 0:
+            want[node[0]] = 1
+        np.testing.assert_array_equal(added, want)
+        t += tau_t + 1 + int(rng.integers(0, 3))
+
+
 def _first_epoch(rule, num_envs):
     cfg = tiny(failure_rule=rule, num_envs=num_envs, episodes_per_epoch=num_envs, tau_t=5,
                warmup_envs=num_envs)
@@ -982,19 +1029,22 @@ def _first_epoch(rule, num_envs):
 
 def test_failure_rule_reaches_the_trainer():
     """Four envs from the same start, whose timeouts on shared waypoints coincide: 'per_env'
-    counts more attempts in total than 'per_round', which still counts some."""
-    a_round = np.asarray(_first_epoch("per_round", 4).graph.attempts)
+    counts more attempts in total than 'per_round' and 'per_tau_t', which still count some."""
     a_env = np.asarray(_first_epoch("per_env", 4).graph.attempts)
-    assert a_env.sum() > a_round.sum() > 0
+    for rule in ("per_round", "per_tau_t"):
+        a_rule = np.asarray(_first_epoch(rule, 4).graph.attempts)
+        assert a_env.sum() > a_rule.sum() > 0, rule
 
 
 @pytest.mark.slow
 def test_failure_rules_agree_with_one_env():
-    """One env: 'per_round' and 'per_env' give the same run bitwise (both are Algorithm 1)."""
-    one_round, one_env = _first_epoch("per_round", 1), _first_epoch("per_env", 1)
-    for a, b in zip(jax.tree.leaves(one_round), jax.tree.leaves(one_env), strict=True):
-        if not jax.dtypes.issubdtype(a.dtype, jax.dtypes.prng_key):
-            np.testing.assert_array_equal(a, b)
+    """One env: every failure rule gives the same run bitwise (each is Algorithm 1's count)."""
+    one_env = _first_epoch("per_env", 1)
+    for rule in ("per_round", "per_tau_t"):
+        one_rule = _first_epoch(rule, 1)
+        for a, b in zip(jax.tree.leaves(one_rule), jax.tree.leaves(one_env), strict=True):
+            if not jax.dtypes.issubdtype(a.dtype, jax.dtypes.prng_key):
+                np.testing.assert_array_equal(a, b, err_msg=rule)
 
 
 @pytest.mark.parametrize("physics", ["mjx", "mujoco"])
