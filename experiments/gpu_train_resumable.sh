@@ -6,7 +6,8 @@
 # seconds. Everything but the checkpoints and TensorBoard events is packed into
 # $OUT/NAME.tar.gz after each call (gpu_setup.sh's pack_run).
 #   bash experiments/gpu_train_resumable.sh NAME ENV BUDGET_S [extra beag train args...]
-# (the extra args only count when the run starts). If the machine went cold between calls,
+# (the extra args only count when the run starts; PRESET, default paper, picks the preset).
+# If the machine went cold between calls,
 # runs/ is gone and the run starts afresh: the output says which happened.
 set -u
 name=$1; env=$2; budget=$3; shift 3
@@ -18,7 +19,7 @@ if [ -f $run/config.json ]; then
   args=(--resume $run --time-budget-s "$budget")
 else
   echo "starting $run"
-  args=(--env "$env" --preset paper --out $run --time-budget-s "$budget" "$@")
+  args=(--env "$env" --preset "${PRESET:-paper}" --out $run --time-budget-s "$budget" "$@")
 fi
 python3 -m beag_jax.cli train "${args[@]}" 2>&1 | grep -v -i -E "warn|warp" | tr '\r' '\n' \
   | tail -25

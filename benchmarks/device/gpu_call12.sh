@@ -10,7 +10,8 @@
 # antmaze_u_1m_upe1. EVAL_EVERY (default 2) sets how often it evaluates (the evaluation never
 # changes training, so the run learns the same), BASE_SEED (default 0) which seeds it trains
 # (the run's name gets _base<BASE_SEED>), FAILURE_RULE (default per_env) how parallel envs'
-# failures add up in n^a (per_round, per_tau_t: the run's name gets _per_round, _per_tau_t). Into
+# failures add up in n^a (per_round, per_tau_t: the run's name gets _per_round, _per_tau_t),
+# PRESET (default paper) the preset (released-code: the name gets _released_code). Into
 # $OUT/<run name>.tar.gz.
 name=$(bash benchmarks/device/gpu_run_name.sh)
 bash experiments/gpu_train_resumable.sh "$name" antmaze-u "${BUDGET_S:-480}" \
