@@ -156,9 +156,10 @@ def paced_failures(tracker: Tracker, node: jax.Array, failed: jax.Array, t: jax.
     With one env, two failures of a node are at least tau_t steps apart: each is a chase of
     tau_t steps. This rule keeps that pace for num_envs envs: a node's failure counts only
     once tau_t steps have passed since its last counted one, however many envs time out on it.
-    So tau_n failures span about tau_n x tau_t steps of learning, as in the paper, and cuts of
-    unreachable nodes are not held back by whole rounds (per_round). Across rounds the pace
-    holds without carrying state: no chase of a round can time out before its step tau_t.
+    So the tau_n + 1 failures that cut a node span at least tau_n x tau_t steps of learning, as
+    in the paper, and cuts of unreachable nodes are not held back by whole rounds (per_round).
+    Across rounds the pace holds without carrying state: no chase of a round can time out
+    before its step tau_t.
 
     Args: node (E,) int32, each env's waypoint; failed (E,) bool, it timed out this step;
       t () int32, the step of the round; tau_t () int32.
