@@ -420,3 +420,11 @@ def test_update_weights_prices_every_edge_in_chunks(chunk):
     want = 3.0 * pos[t, 0] - pos[r, 0] + 0.5 * pos[r, 1] + 100.0
     np.testing.assert_allclose(w[r, c], want, rtol=1e-6)
     assert np.all(np.isinf(w[nb < 0]))
+
+
+def test_count_per_node_drops_events_on_no_node():
+    """Hand-worked: events on node -1 (an env with no waypoint) are dropped, not added to the
+    last node, as a negative index would be by a scatter; unflagged events count nowhere."""
+    node = jnp.array([2, -1, 2, 0, -1], jnp.int32)
+    flag = jnp.array([True, True, True, False, True])
+    np.testing.assert_array_equal(G.count_per_node(node, flag, 4), [0, 0, 2, 0])
