@@ -476,8 +476,12 @@ def make_train(cfg: TrainConfig, env, make_distance_fn: MakeDistanceFn | None = 
         )
         ts, metrics = learn(ts, key_learn, t + 1)  # steps 0..t of this episode are stored
         dist = jnp.linalg.norm(achieved - next_state.info["goal"], axis=-1)
+        # How far the timed-out chases ended from their waypoints: near (about the reach
+        # radius) means waypoints nearly reached, far means agents stuck or lost.
+        gap = jnp.linalg.norm(achieved - target, axis=-1)
         step_metrics = {"train/final_dist": dist, "train/reached": reached.sum(),
-                        "train/timeouts": timeout.sum()}
+                        "train/timeouts": timeout.sum(),
+                        "train/timeout_gap": jnp.where(timeout, gap, 0.0).sum()}
         return (ts, next_state, tracker), (metrics, step_metrics)
 
     n_fails = n if cfg.failure_rule == "per_round" else 0
@@ -525,6 +529,9 @@ def make_train(cfg: TrainConfig, env, make_distance_fn: MakeDistanceFn | None = 
             "train/final_dist": jnp.mean(final),
             "train/waypoints_reached": jnp.sum(sm["train/reached"]),
             "train/waypoint_timeouts": jnp.sum(sm["train/timeouts"]),
+            # 0 when no chase timed out (waypoint_timeouts tells which).
+            "train/timeout_gap": jnp.sum(sm["train/timeout_gap"])
+            / jnp.maximum(jnp.sum(sm["train/timeouts"]), 1),
         })
         return ts, metrics
 

@@ -860,6 +860,11 @@ def test_capped_replanning_trains(compiled):
     assert np.isfinite(np.asarray(m["actor/loss"])).all()
     assert np.isfinite(np.asarray(m["eval/final_dist"])).all()
     assert int(m["train/waypoints_reached"][0]) + int(m["train/waypoint_timeouts"][0]) > 0
+    # A chase times out only outside the reach radius, so its gap is beyond it (one round).
+    radius = cfg.reach_radius or _env(cfg).reward_threshold
+    timeouts, gap = (np.asarray(m[k]) for k in ("train/waypoint_timeouts", "train/timeout_gap"))
+    assert timeouts.sum() > 0
+    np.testing.assert_array_equal(np.where(timeouts > 0, gap > radius, gap == 0), True)
 
 
 def _tracker_for_counting(e, n):
