@@ -532,6 +532,7 @@ def make_train(cfg: TrainConfig, env, make_distance_fn: MakeDistanceFn | None = 
             # 0 when no chase timed out (waypoint_timeouts tells which).
             "train/timeout_gap": jnp.sum(sm["train/timeout_gap"])
             / jnp.maximum(jnp.sum(sm["train/timeouts"]), 1),
+            "train/upside_down": jnp.mean(~env.upright(env_state.obs)),
         })
         return ts, metrics
 
@@ -568,7 +569,8 @@ def make_train(cfg: TrainConfig, env, make_distance_fn: MakeDistanceFn | None = 
         achieved = env_state.info["achieved_goal"]
         dist = jnp.linalg.norm(achieved - env_state.info["goal"], axis=-1)
         out = {"final_dist": dist, "success": dist <= eval_thr,
-               "success_strict": dist <= env.reward_threshold, "final_achieved": achieved}
+               "success_strict": dist <= env.reward_threshold, "final_achieved": achieved,
+               "upside_down": ~env.upright(env_state.obs)}
         if trajectory:
             out["trajectory"] = jnp.concatenate([start[None], seen[0]])
             out["target"] = seen[1]
@@ -588,6 +590,7 @@ def make_train(cfg: TrainConfig, env, make_distance_fn: MakeDistanceFn | None = 
             "eval/success": jnp.mean(per["success"]),
             "eval/success_strict": jnp.mean(per["success_strict"]),
             "eval/final_dist": jnp.mean(per["final_dist"]),
+            "eval/upside_down": jnp.mean(per["upside_down"]),
         }
 
     # ---- warm-up and init ---------------------------------------------------------------------

@@ -232,6 +232,14 @@ class AntMaze(MujocoGoalEnv):
     def free_space(self, points, margin: float = 0.0):
         return self.layout.free_space(points, margin=margin, xp=jnp)
 
+    def upright(self, obs):
+        """The torso's z axis points up (tilted under 90 degrees). As released, an ant that
+        flips over is not reset: it cannot walk, and each waypoint it chases for the rest of
+        its episode times out. The quaternion (qpos 3:7, w x y z) is not unit after a reset's
+        noise, so the sign of the rotated z axis' height, w^2 - x^2 - y^2 + z^2, decides."""
+        w, x, y, z = (obs[..., 3 + i] for i in range(4))
+        return w * w - x * x - y * y + z * z > 0
+
     def _obs(self, data) -> jax.Array:
         return jnp.concatenate([data.qpos[:15], data.qvel[:14]])
 

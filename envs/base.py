@@ -73,6 +73,11 @@ class GoalEnv(Env, abc.ABC):
     def free_space(self, points: jax.Array) -> jax.Array:
         """(..., K) goal points -> (...,) bool: reachable region (outside every wall)."""
 
+    def upright(self, obs: jax.Array) -> jax.Array:
+        """(..., obs_size) -> (...,) bool: the robot stands so that it can move on. Always True
+        here, for robots that cannot fall over (the point mass, the fixed-base reacher)."""
+        return jnp.ones(obs.shape[:-1], bool)
+
     @abc.abstractmethod
     def reset_with_goal(self, key: jax.Array, goal: jax.Array) -> State:
         """Reset the robot and chase `goal` (K,) this episode.

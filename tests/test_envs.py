@@ -163,6 +163,37 @@ def test_ant_model_matches_reference():
     assert env.collision_summary()["max_geom_pairs_read"] == 8
 
 
+def test_upright_is_the_sign_of_the_torsos_z_axis_height_in_mujoco():
+    """AntMaze.upright against C MuJoCo's torso frame (xmat's zz entry after mj_forward) for
+    random, unnormalised quaternions (a reset's noise leaves them so), the hand-worked
+    standing and flipped ones; robots that cannot fall over are always upright."""
+    from envs.ant_maze import AntMaze
+
+    env = AntMaze("u")
+    m, d = env.mj_model, mujoco.MjData(env.mj_model)
+    torso = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "torso")
+    rng = np.random.default_rng(0)
+    quats = np.concatenate([[[1, 0, 0, 0], [0, 1, 0, 0], [0.5, 0, 0.866, 0],
+                             [0.866, 0, 0.5, 0]], rng.normal(size=(64, 4)) * 1.3])
+    obs = np.zeros((len(quats), env.observation_size), np.float32)
+    want = []
+    for i, q in enumerate(quats):
+        d.qpos[:] = m.qpos0
+        d.qpos[3:7] = q
+        mujoco.mj_forward(m, d)  # normalises the quaternion it reads, as MJX does
+        want.append(d.xmat[torso].reshape(3, 3)[2, 2] > 0)
+        obs[i, 3:7] = q
+    got = np.asarray(env.upright(jnp.asarray(obs)))
+    np.testing.assert_array_equal(got[:4], [True, False, False, True])
+    np.testing.assert_array_equal(got, want)
+    state = jax.jit(env.reset)(jax.random.key(0))
+    assert bool(env.upright(state.obs))
+    for name in ("point-maze-u", "reacher3d-wall"):
+        other = envs.make(name)
+        assert np.asarray(other.upright(jnp.zeros((3, other.observation_size)))).tolist() == [
+            True] * 3
+
+
 def test_ant_without_walls_is_the_same_ant_on_an_open_floor():
     """walls=False (the speed baseline of the walls-cost target) drops the wall geoms and
     nothing else: same bodies, joints, actuators and options; every goal-box point is free."""

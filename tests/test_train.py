@@ -1078,7 +1078,8 @@ def test_antmaze_smoke_epoch(physics):
     np.testing.assert_array_equal(m["train/env_steps"], 2 * 30 + 2 * 30)  # warm-up + epoch
     for name in ("critic/loss_q1", "actor/loss", "eval/final_dist"):
         assert np.all(np.isfinite(np.asarray(m[name]))), name
-    assert np.all((np.asarray(m["eval/success"]) >= 0) & (np.asarray(m["eval/success"]) <= 1))
+    for name in ("eval/success", "eval/upside_down", "train/upside_down"):
+        assert np.all((np.asarray(m[name]) >= 0) & (np.asarray(m[name]) <= 1)), name
     np.testing.assert_array_equal(m["train/nonfinite"], 0.0)
     stored = np.asarray(state.buffer.achieved[:, :4]).reshape(-1, 2)  # 4 finished episodes
     assert np.all(env.free_space(stored)) and np.abs(stored).max() > 0.0
