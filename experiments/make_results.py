@@ -155,6 +155,21 @@ def _speed_lines(info: dict, rows: list[dict], total: int) -> list[str]:
     return [line]
 
 
+def _training_end_text(last: list[dict]) -> str:
+    """The last epoch's training episodes per seed: where timed-out chases ended and how many
+    ants ended on their backs (metrics the trainer logs since 857116b)."""
+    last = sorted(last, key=lambda r: r["seed"])
+
+    def per_seed(key, fmt):
+        return ", ".join(format(r[key], fmt) for r in last)
+
+    parts = [f"waypoint timeouts {per_seed('train/waypoint_timeouts', '.0f')}",
+             f"mean distance to the waypoint at a timeout {per_seed('train/timeout_gap', '.2f')}"]
+    if all("train/upside_down" in r for r in last):
+        parts.append(f"share ended upside down {per_seed('train/upside_down', '.2f')}")
+    return "- last epoch's training episodes (per seed): " + "; ".join(parts)
+
+
 def summarize(run_dir: str) -> str:
     meta, info, rows, last_epoch, steps, final, to09 = read_run(run_dir)
     cfg = meta["config"]
@@ -203,6 +218,8 @@ def summarize(run_dir: str) -> str:
         + ", ".join(f"{r['graph/refinements']:.0f}" for r in sorted(last, key=lambda r: r["seed"]))
         + ")",
     ]
+    if all("train/timeout_gap" in r for r in last):  # (runs since 857116b)
+        lines.append(_training_end_text(last))
     lines += _speed_lines(info, rows, info["steps_per_epoch_per_seed"] * len(meta["seeds"]))
     if info.get("git_sha"):
         lines.append(f"- commit: {info['git_sha']}")

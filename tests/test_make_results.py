@@ -86,3 +86,18 @@ def test_first_open_space_cut_tells_cuts_in_the_open_from_cuts_at_walls(tmp_path
     only_wall = str(tmp_path / "wall")
     _snapshot(only_wall, 1, pos, [False, False, True, False], [0])
     assert M.first_open_space_cut(only_wall, 0, 0, layout) is None
+
+
+def test_training_end_line_lists_each_seeds_timeouts_gap_and_flips():
+    """Hand-worked: seeds in order whatever the rows' order; the upside-down share only when
+    the rows carry it."""
+    rows = [{"seed": 1, "train/waypoint_timeouts": 12.0, "train/timeout_gap": 2.345,
+             "train/upside_down": 0.125},
+            {"seed": 0, "train/waypoint_timeouts": 3.0, "train/timeout_gap": 0.0,
+             "train/upside_down": 0.0}]
+    assert M._training_end_text(rows) == (
+        "- last epoch's training episodes (per seed): waypoint timeouts 3, 12; mean distance "
+        "to the waypoint at a timeout 0.00, 2.35; share ended upside down 0.00, 0.12")
+    for r in rows:
+        del r["train/upside_down"]
+    assert M._training_end_text(rows).endswith("at a timeout 0.00, 2.35")
