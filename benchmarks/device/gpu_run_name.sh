@@ -1,13 +1,15 @@
 #!/usr/bin/env bash
 # The run directory gpu_call12.sh and gpu_call13.sh share, from UPE (updates per env step,
-# default 0.5), BASE_SEED (default 0), FAILURE_RULE (default per_env) and PRESET (default
-# paper): antmaze_u_1m at the defaults, as the runs made before any existed; otherwise
-# _upe<UPE> (a dot becomes "p": UPE=0.25 gives _upe0p25), _base<BASE_SEED>, _<FAILURE_RULE>
-# and _<PRESET> (a dash becomes "_") are appended.
+# default 0.5), BASE_SEED (default 0), FAILURE_RULE (default per_env), PRESET (default
+# paper) and INTEGRATOR (default unset): antmaze_u_1m at the defaults, as the runs made
+# before any existed; otherwise _upe<UPE> (a dot becomes "p": UPE=0.25 gives _upe0p25),
+# _base<BASE_SEED>, _<FAILURE_RULE>, _<PRESET> (a dash becomes "_") and _<INTEGRATOR> (lower
+# case) are appended.
 upe=${UPE:-0.5}
 name=antmaze_u_1m
 [ "$upe" != 0.5 ] && name="${name}_upe${upe//./p}"
 [ "${BASE_SEED:-0}" != 0 ] && name="${name}_base${BASE_SEED}"
 [ "${FAILURE_RULE:-per_env}" != per_env ] && name="${name}_${FAILURE_RULE}"
 [ "${PRESET:-paper}" != paper ] && name="${name}_${PRESET//-/_}"
+[ -n "${INTEGRATOR:-}" ] && name="${name}_${INTEGRATOR,,}"
 echo "$name"
