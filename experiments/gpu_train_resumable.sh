@@ -7,8 +7,8 @@
 # $OUT/NAME.tar.gz after each call (gpu_setup.sh's pack_run).
 #   bash experiments/gpu_train_resumable.sh NAME ENV BUDGET_S [extra beag train args...]
 # (the extra args only count when the run starts; PRESET, default paper, picks the preset).
-# If the machine went cold between calls,
-# runs/ is gone and the run starts afresh: the output says which happened.
+# If the machine went cold between calls, runs/ is gone and the run starts afresh: the output
+# says which happened.
 set -u
 name=$1; env=$2; budget=$3; shift 3
 source benchmarks/device/gpu_setup.sh
