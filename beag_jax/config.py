@@ -20,6 +20,7 @@ from beag_jax.planner import PlannerConfig
 
 EDGE_WEIGHTS = ("critic", "euclidean", "constant")
 REFINE_TRIGGERS = ("path", "released")
+REFINE_CHOICES = ("any", "on_path")
 FAILURE_RULES = ("per_round", "per_env", "per_tau_t")
 PRESETS = ("paper", "released-code")
 
@@ -99,6 +100,13 @@ class TrainConfig:
     refine_trigger: str = "path"
     """'path': refine when no path avoids V_u (the paper); 'released': the released
     expand(), which refines every failed node when no untried node borders a reached one."""
+    refine_choice: str = "any"
+    """Which node of V_u Algorithm 6 refines (with refine_trigger 'path'). 'any' (the paper's
+    Algorithm 6): u' drawn from all of V_u, the largest interval first, then the least often
+    refined, ties at random. 'on_path': the same order, with its ties broken toward the cut
+    nodes of the routes that asked for the refinement (Algorithm 5's v in P with v in V_u: the
+    envs' current paths that needed V_u when the chunk's refinement is applied), then at
+    random. Untested on AntMaze, hence not the default (README, 'Which node is refined')."""
     replan_after_refinement: bool = False
     """Algorithm 5 refines and searches again within one FindPath, so no env walks a path
     through V_u on the refined graph. Here FindPath's refinement requests are served at the
@@ -254,6 +262,13 @@ class TrainConfig:
         if self.refine_trigger not in REFINE_TRIGGERS:
             raise ValueError(
                 f"refine_trigger={self.refine_trigger!r}; allowed: {REFINE_TRIGGERS}"
+            )
+        if self.refine_choice not in REFINE_CHOICES:
+            raise ValueError(f"refine_choice={self.refine_choice!r}; allowed: {REFINE_CHOICES}")
+        if self.refine_choice != "any" and self.refine_trigger != "path":
+            raise ValueError(
+                f"refine_choice={self.refine_choice!r} needs refine_trigger='path' (got "
+                f"{self.refine_trigger!r}, whose expand() refines every failed node)"
             )
         if self.failure_rule not in FAILURE_RULES:
             raise ValueError(f"failure_rule={self.failure_rule!r}; allowed: {FAILURE_RULES}")

@@ -332,14 +332,26 @@ def _lattice_offsets(k: int) -> np.ndarray:
     return np.array(list(itertools.product(range(-2, 3), repeat=k)), np.float32)
 
 
-def choose_refinement_node(gs: GraphState, key: jax.Array) -> tuple[jax.Array, jax.Array]:
+def choose_refinement_node(
+    gs: GraphState, key: jax.Array, among: jax.Array | None = None
+) -> tuple[jax.Array, jax.Array]:
     """Algorithm 6's choice: among V_u, the largest interval, then least often refined, ties at
-    random (breadth-first: coarsest, least-tried first). Returns (node, any_candidate)."""
+    random (breadth-first: coarsest, least-tried first). Returns (node, any_candidate).
+
+    `among` (N,) bool, the cut nodes on the routes that asked for the refinement
+    (`TrainConfig.refine_choice = 'on_path'`), breaks the ties instead of chance where it meets
+    them: after the interval and the refinement count, so that the choice stays breadth-first.
+    Narrowing V_u to `among` first would be depth-first: the route's cut node refined, its
+    new nodes in the wall cut, the next route through them refined again (the oracle on the
+    Bottleneck then never gets through: README, 'Which node is refined')."""
     cand = gs.cut & gs.active
     big = jnp.max(jnp.where(cand, gs.interval, -jnp.inf))
     cand &= gs.interval >= big
     fewest = jnp.min(jnp.where(cand, gs.refine_count, jnp.iinfo(jnp.int32).max))
     cand &= gs.refine_count == fewest
+    if among is not None:
+        focus = cand & among
+        cand = jnp.where(jnp.any(focus), focus, cand)
     noise = jax.random.uniform(key, cand.shape)
     node = jnp.argmax(jnp.where(cand, noise, -1.0)).astype(jnp.int32)
     return node, jnp.any(cand)
@@ -347,8 +359,8 @@ def choose_refinement_node(gs: GraphState, key: jax.Array) -> tuple[jax.Array, j
 
 def make_refine(
     cfg: GraphConfig, goal_low: np.ndarray, goal_high: np.ndarray
-) -> Callable[[GraphState, jax.Array], GraphState]:
-    """Builds Algorithm 6 (adaptive grid refinement, Eq. 6) as a pure `refine(gs, key)`.
+) -> Callable[..., GraphState]:
+    """Builds Algorithm 6 (adaptive grid refinement, Eq. 6) as a pure `refine(gs, key, among)`.
 
     The chosen node u' leaves V_u, its interval halves (delta' = delta/2) and its counters
     restart at 0. The 5^K lattice u' + delta' * {-2..2}^K is added, skipping points that already
@@ -356,7 +368,8 @@ def make_refine(
     L_inf distance delta' (axis-aligned only for 'axis' connectivity) is joined in both
     directions unless already joined, existing nodes included. New nodes get delta', counters 0.
     New edges get Euclidean weights until the next `update_weights`. If the new nodes or edges
-    do not fit the capacity, nothing changes and `refine_refusals` counts it.
+    do not fit the capacity, nothing changes and `refine_refusals` counts it. `among` (N,)
+    bool, optional: see `choose_refinement_node`.
     """
     k = len(goal_low)
     offsets = _lattice_offsets(k)  # (M, K)
@@ -370,9 +383,9 @@ def make_refine(
     offsets_j = jnp.asarray(offsets)
     lat_adj_j = jnp.asarray(lat_adj)
 
-    def refine(gs: GraphState, key: jax.Array) -> GraphState:
+    def refine(gs: GraphState, key: jax.Array, among: jax.Array | None = None) -> GraphState:
         n, d = gs.neighbors.shape
-        u, has_candidate = choose_refinement_node(gs, key)
+        u, has_candidate = choose_refinement_node(gs, key, among)
         new_delta = gs.interval[u] / 2
         pts = gs.pos[u] + new_delta * offsets_j  # (M, K)
 

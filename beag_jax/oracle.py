@@ -102,11 +102,14 @@ def run_oracle(
     max_moves: int = 200,
     key: jax.Array | None = None,
     snapshot_every: int = 0,
+    refine_on_path: bool = False,
 ) -> OracleRun:
     """Episodes of Algorithm 1 with the oracle mover, until g is reached or `episodes` run out.
 
     With `snapshot_every` > 0 the graph is kept after every refinement and every
-    `snapshot_every` episodes (for pictures)."""
+    `snapshot_every` episodes (for pictures). `refine_on_path`: Algorithm 6 draws from the cut
+    nodes of the route that needed V_u (`TrainConfig.refine_choice = 'on_path'`), not all of
+    V_u."""
     key = jax.random.key(0) if key is None else key
     lo, hi = np.asarray(layout.goal_low, float), np.asarray(layout.goal_high, float)
     gs = G.init_graph(graph_cfg, lo, hi)
@@ -114,7 +117,8 @@ def run_oracle(
     refine = G.make_refine(graph_cfg, lo, hi)
     plan = jax.jit(
         P.make_plan_with_refinement(
-            find_path, refine, lambda g: G.update_weights(g, G.euclidean_distance), 1
+            find_path, refine, lambda g: G.update_weights(g, G.euclidean_distance), 1,
+            refine_on_path,
         )
     )
     record = jax.jit(G.record_outcomes, static_argnums=4)

@@ -279,14 +279,27 @@ def _route_by_sweeps(cfg, gs, start_cost, goal_cost, penalty, sweeps):
     return nodes, length, best
 
 
+def cut_nodes_on_paths(path: Path, cut: jax.Array) -> jax.Array:
+    """(N,) bool: the nodes of V_u (`cut`) on those of the paths (one `Path` or a batch) that
+    needed V_u: Algorithm 5's v in P with v in V_u, from which the 'on_path' refinement choice
+    draws (`graph.choose_refinement_node`)."""
+    n = cut.shape[0]
+    nodes = path.nodes.reshape(-1, path.nodes.shape[-1])
+    needs = (path.status.reshape(-1, 1) == STATUS_NEEDS_CUT) & (nodes >= 0)
+    hit = jnp.zeros(n + 1, bool).at[jnp.where(needs, nodes, n)].set(True)
+    return hit[:n] & cut
+
+
 def make_plan_with_refinement(
     find_path: Callable[..., Path],
-    refine: Callable[[GraphState, jax.Array], GraphState],
+    refine: Callable[..., GraphState],
     update_weights_fn: Callable[[GraphState], GraphState],
     max_refinements: int,
+    on_path: bool = False,
 ) -> Callable[[GraphState, jax.Array, jax.Array, jax.Array, jax.Array], tuple[GraphState, Path]]:
     """Algorithm 5 in full: while every route needs V_u, refine (Algorithm 6), recompute the
-    weights and search again, at most `max_refinements` times per call."""
+    weights and search again, at most `max_refinements` times per call. With `on_path`,
+    Algorithm 6 draws from the cut nodes of the route found (`cut_nodes_on_paths`)."""
 
     def plan(gs, start, goal, removed, key):
         def cond(carry):
@@ -294,10 +307,11 @@ def make_plan_with_refinement(
             return (path.status == STATUS_NEEDS_CUT) & (i < max_refinements) & jnp.any(gs.cut)
 
         def body(carry):
-            gs, _, i, key = carry
+            gs, path, i, key = carry
             key, key_refine = jax.random.split(key)
             before = gs.num_refinements
-            gs = update_weights_fn(refine(gs, key_refine))
+            among = cut_nodes_on_paths(path, gs.cut) if on_path else None
+            gs = update_weights_fn(refine(gs, key_refine, among))
             path = find_path(gs, start, goal, removed)
             # A refused refinement cannot change the answer: stop instead of looping.
             i = jnp.where(gs.num_refinements > before, i + 1, max_refinements)

@@ -359,12 +359,15 @@ def make_train(cfg: TrainConfig, env, make_distance_fn: MakeDistanceFn | None = 
         graph = ts.graph.replace(refine_requests=ts.graph.refine_requests + requests)
         return ts.replace(graph=graph, refine_pending=ts.refine_pending | (requests > 0))
 
-    def apply_refinements(ts: TrainState) -> TrainState:
+    def apply_refinements(ts: TrainState, tracker: Tracker) -> TrainState:
         key, key_r = jax.random.split(ts.key)
         graph = ts.graph
         if cfg.refine_trigger == "path":
-            # Algorithm 6, once per pending request (one per chunk).
-            graph = skip_unless(ts.refine_pending, lambda g: refine(g, key_r), graph)
+            # Algorithm 6, once per pending request (one per chunk); 'on_path' draws u' from
+            # the cut nodes of the routes now walked that needed V_u.
+            among = (P.cut_nodes_on_paths(tracker.path, graph.cut)
+                     if cfg.refine_choice == "on_path" else None)
+            graph = skip_unless(ts.refine_pending, lambda g: refine(g, key_r, among), graph)
         else:
             graph = _released_expand(graph, key_r)
         return ts.replace(graph=graph, key=key, refine_pending=jnp.zeros((), bool))
@@ -510,7 +513,7 @@ def make_train(cfg: TrainConfig, env, make_distance_fn: MakeDistanceFn | None = 
         def run_chunk(carry, c):
             ts, env_state, tracker = carry
             refinements = ts.graph.num_refinements
-            ts = refresh_weights(apply_refinements(ts))
+            ts = refresh_weights(apply_refinements(ts, tracker))
             if cfg.replan_after_refinement:
                 tracker = replan_paths_through_cut_nodes(
                     tracker, ts.graph.num_refinements > refinements)

@@ -820,6 +820,11 @@ def render(figure_dir: str | None = None) -> tuple[str, str | None]:
         for png in sorted(glob.glob(os.path.join(oracle, "*.png"))):
             body.append(f"![{os.path.basename(png)}]({os.path.relpath(png, ROOT)})")
         body.append("")
+    for table in sorted(glob.glob(os.path.join(ROOT, "results", "*", "refine_choice.md"))):
+        d = os.path.relpath(os.path.dirname(table), ROOT)
+        body += ["### Which cut node is refined, the planner alone (oracle agent, "
+                 f"`experiments/oracle_refine_choice.py`, CPU; `{d}`)", "",
+                 open(table).read().strip(), ""]
     targets, speed = benchmark_tables()
     speed_text = None
     if speed:

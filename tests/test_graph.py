@@ -358,6 +358,25 @@ def test_breadth_first_choice_order(key):
     assert not bool(G.choose_refinement_node(none, key)[1])
 
 
+def test_refinement_choice_among_the_nodes_a_route_needs(key):
+    """`among` breaks Algorithm 6's ties only: the coarsest, least often refined nodes of V_u
+    first, then those of `among` among them, then chance (breadth-first kept)."""
+    lo, hi = np.array([-4.0, -4]), np.array([20.0, 20])
+    gs = _cut(G.init_graph(G.GraphConfig(max_nodes=256), lo, hi), 3, 14, 21)
+    gs = gs.replace(interval=gs.interval.at[21].set(2.0))
+    keys = jax.random.split(key, 16)
+
+    def picks(gs, *idx):
+        among = jnp.zeros(256, bool).at[jnp.array(idx)].set(True)
+        return {int(G.choose_refinement_node(gs, k, among)[0]) for k in keys}
+
+    assert picks(gs, 14, 21) == {14}  # a tie of 3 and 14, broken toward the route's node
+    assert picks(gs, 21, 30) == {3, 14}  # 21 is finer: coarser nodes first, ties at random
+    assert picks(gs, 30) == {3, 14}  # 30 is not cut
+    once = gs.replace(refine_count=gs.refine_count.at[14].set(1))
+    assert picks(once, 14) == {3}  # the least often refined before the route's node
+
+
 def test_capacity_exhaustion_is_refused_and_counted(key):
     lo, hi = np.array([-4.0, -4]), np.array([20.0, 20])
     cfg = G.GraphConfig(max_nodes=40)

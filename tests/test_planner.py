@@ -121,6 +121,48 @@ def test_find_path_vmaps_over_seeds_and_envs(grid):
         np.testing.assert_array_equal(batched.nodes[i], single.nodes)
 
 
+def test_cut_nodes_on_paths_keeps_only_cut_nodes_of_paths_that_needed_them():
+    cut = jnp.zeros(10, bool).at[jnp.array([1, 5, 7])].set(True)
+    batch = P.Path(
+        nodes=jnp.array([[3, 5, 1, -1], [7, 8, -1, -1]]), waypoints=jnp.zeros((2, 4, 2)),
+        length=jnp.array([3, 2]), cost=jnp.zeros(2),
+        status=jnp.array([P.STATUS_NEEDS_CUT, P.STATUS_CLEAN]),
+    )
+    # 3 is not cut; 7 is cut but its path did not need V_u; the -1 padding is no node.
+    assert np.flatnonzero(np.asarray(P.cut_nodes_on_paths(batch, cut))).tolist() == [1, 5]
+    one = jax.tree.map(lambda x: x[0], batch)
+    assert np.flatnonzero(np.asarray(P.cut_nodes_on_paths(one, cut))).tolist() == [1, 5]
+
+
+def test_on_path_refinement_refines_the_cut_node_the_route_needs(grid):
+    """Algorithm 5 with on_path: of V_u (a wall column x = 12 plus two cut nodes no route
+    needs), Algorithm 6 refines the one cut node the fewest-cut route crosses; Algorithm 6 as
+    written (on_path=False) draws from all of them."""
+    cfg, gs = grid
+    start, goal = jnp.array([0.0, 0.0]), jnp.array([16.0, 16.0])
+    pos = np.asarray(gs.pos)
+    col = np.nonzero(np.isclose(pos[:, 0], 12.0) & np.asarray(gs.active))[0]
+    far = [int(np.argmin(np.abs(pos - q).sum(1))) for q in ([-4.0, 20.0], [0.0, 20.0])]
+    gs = gs.replace(cut=gs.cut.at[np.r_[col, far]].set(True))
+    find_path = P.make_find_path(P.PlannerConfig(direct_radius=4.0), G.euclidean_distance)
+    route = find_path(gs, start, goal, NOT_REMOVED)
+    needed = np.flatnonzero(np.asarray(P.cut_nodes_on_paths(route, gs.cut)))
+    assert int(route.status) == P.STATUS_NEEDS_CUT and len(needed) == 1 and needed[0] in col
+    refine = G.make_refine(cfg, LO, HI)
+
+    def refined_nodes(on_path):
+        plan = jax.jit(P.make_plan_with_refinement(
+            find_path, refine, lambda g: G.update_weights(g, G.euclidean_distance), 1, on_path))
+        picks = set()
+        for k in jax.random.split(jax.random.key(3), 24):
+            out, _ = plan(gs, start, goal, NOT_REMOVED, k)
+            picks |= set(np.flatnonzero(np.asarray(out.refine_count)).tolist())
+        return picks
+
+    assert refined_nodes(True) == {int(needed[0])}
+    assert len(refined_nodes(False)) > 2
+
+
 @pytest.mark.parametrize("kw,match", [
     ({"attach_rule": "nearest"}, "attach_rule"), ({"removed_penalty": 1e8}, "removed_penalty"),
     ({"attach_radius": 0.0}, "attach_radius=0.0"), ({"attach_weight": -1.0}, "attach_weight=-1"),

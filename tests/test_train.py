@@ -190,6 +190,8 @@ def test_evaluation_does_not_change_training_state(compiled):
     ({"constant_weight": -1.0}, "constant_weight=-1.0"),
     ({"permanent_cut": "no"}, "permanent_cut='no'; must be True or False"),
     ({"replan_after_refinement": 1}, "replan_after_refinement=1"),
+    ({"refine_choice": "nearest"}, "refine_choice='nearest'; allowed"),
+    ({"refine_choice": "on_path", "refine_trigger": "released"}, "needs refine_trigger='path'"),
 ])
 def test_bad_configs_are_refused_before_compiling(kw, field):
     cfg = tiny(**kw)
@@ -939,6 +941,26 @@ def test_replanning_after_a_refinement_reaches_the_trainer():
 
     off, on = two_epochs(False), two_epochs(True)
     assert not np.array_equal(np.asarray(off.graph.attempts), np.asarray(on.graph.attempts))
+
+
+def test_refine_choice_reaches_the_trainer():
+    """tau_t = 3, tau_n = 0, seeds 0-2, two epochs: both choices refine as often, but seed 0's
+    second refinement takes another node when drawn from the routes' cut nodes ('on_path')
+    than from all of V_u ('any', the default); the planner test checks which node."""
+    assert tiny().refine_choice == "any"
+
+    def refined(choice):
+        cfg = tiny(tau_t=3, tau_n=0, refine_choice=choice)
+        tr = make_train(cfg, _env(cfg))
+        state = jax.jit(jax.vmap(tr.init))(seed_keys(0, [0, 1, 2]))
+        epoch = jax.jit(jax.vmap(tr.epoch))
+        for _ in range(2):
+            state, m = epoch(state)
+        return np.asarray(m["graph/refinements"]), np.asarray(state.graph.refine_count)
+
+    (n_any, any_), (n_on, on) = refined("any"), refined("on_path")
+    np.testing.assert_array_equal(n_any, n_on)
+    assert n_any.sum() > 0 and not np.array_equal(any_, on)
 
 
 def test_round_failures_count_the_most_failing_env_per_node():

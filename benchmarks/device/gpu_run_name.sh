@@ -1,10 +1,10 @@
 #!/usr/bin/env bash
 # The run directory gpu_call12.sh and gpu_call13.sh share, from UPE (updates per env step,
 # default 0.5), BASE_SEED (default 0), FAILURE_RULE (default per_env), PRESET (default
-# paper) and INTEGRATOR (default unset): antmaze_u_1m at the defaults, as the runs made
-# before any existed; otherwise _upe<UPE> (a dot becomes "p": UPE=0.25 gives _upe0p25),
-# _base<BASE_SEED>, _<FAILURE_RULE>, _<PRESET> (a dash becomes "_") and _<INTEGRATOR> (lower
-# case) are appended.
+# paper), INTEGRATOR (default unset) and REFINE_CHOICE (default any): antmaze_u_1m at the
+# defaults, as the runs made before any existed; otherwise _upe<UPE> (a dot becomes "p":
+# UPE=0.25 gives _upe0p25), _base<BASE_SEED>, _<FAILURE_RULE>, _<PRESET> (a dash becomes "_"),
+# _<INTEGRATOR> (lower case) and _<REFINE_CHOICE> are appended.
 upe=${UPE:-0.5}
 name=antmaze_u_1m
 [ "$upe" != 0.5 ] && name="${name}_upe${upe//./p}"
@@ -12,4 +12,5 @@ name=antmaze_u_1m
 [ "${FAILURE_RULE:-per_env}" != per_env ] && name="${name}_${FAILURE_RULE}"
 [ "${PRESET:-paper}" != paper ] && name="${name}_${PRESET//-/_}"
 [ -n "${INTEGRATOR:-}" ] && name="${name}_${INTEGRATOR,,}"
+[ "${REFINE_CHOICE:-any}" != any ] && name="${name}_${REFINE_CHOICE}"
 echo "$name"
