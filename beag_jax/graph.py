@@ -55,6 +55,13 @@ class GraphConfig:
     """Refined nodes may lie this far outside [goal_low, goal_high]."""
     tolerance: float = 1e-3
     """Two points closer than this (L_inf) are the same node."""
+    reset_lattice_counters: bool = False
+    """After a refinement, also restart n^a and n^s of the nodes already on the new lattice.
+    The paper's text after Eq. 6 ("for each v, we initialize both n^a and n^s as 0") can be
+    read as every lattice point (the reference's reading, and the released dense()'s); its
+    Algorithm 6 joins V_r to V and leaves existing nodes as they are (False, the default).
+    V_u is kept either way: only u' leaves it (Algorithm 6), so a reset cut node stays cut
+    until it is reached (Eq. 5) or refined, and a reset reached node can be cut again."""
 
     def validate(self, goal_low: np.ndarray, goal_high: np.ndarray) -> None:
         if self.layout not in LAYOUTS:
@@ -65,6 +72,9 @@ class GraphConfig:
             raise ValueError(f"graph.delta0={self.delta0}; must be > 0")
         if self.max_degree < 1:
             raise ValueError(f"graph.max_degree={self.max_degree}; must be >= 1")
+        if not isinstance(self.reset_lattice_counters, bool):
+            raise ValueError(f"graph.reset_lattice_counters={self.reset_lattice_counters!r}; "
+                             "must be True or False")
         if self.grid_origin is not None and len(self.grid_origin) != len(goal_low):
             raise ValueError(f"graph.grid_origin={self.grid_origin}; must give one coordinate "
                              f"per goal axis ({len(goal_low)}) or be None")
@@ -366,7 +376,8 @@ def make_refine(
     restart at 0. The 5^K lattice u' + delta' * {-2..2}^K is added, skipping points that already
     exist (within `cfg.tolerance`) or lie outside the goal box; every pair of lattice points at
     L_inf distance delta' (axis-aligned only for 'axis' connectivity) is joined in both
-    directions unless already joined, existing nodes included. New nodes get delta', counters 0.
+    directions unless already joined, existing nodes included. New nodes get delta', counters 0;
+    existing ones keep theirs unless `cfg.reset_lattice_counters`.
     New edges get Euclidean weights until the next `update_weights`. If the new nodes or edges
     do not fit the capacity, nothing changes and `refine_refusals` counts it. `among` (N,)
     bool, optional: see `choose_refinement_node`.
@@ -427,6 +438,10 @@ def make_refine(
         successes = gs.successes.at[new_idx].set(0, mode="drop")
         cut = gs.cut.at[new_idx].set(False, mode="drop")
         refine_count = gs.refine_count.at[new_idx].set(0, mode="drop")
+        if cfg.reset_lattice_counters:
+            old_idx = jnp.where(exists & ok, existing_idx, n)
+            attempts = attempts.at[old_idx].set(0, mode="drop")
+            successes = successes.at[old_idx].set(0, mode="drop")
         # u' itself: out of V_u, interval halved, counters restarted, chosen once more.
         u_idx = jnp.where(ok, u, n)
         interval = interval.at[u_idx].set(new_delta, mode="drop")

@@ -330,6 +330,28 @@ def test_refinement_lattice_edges_and_counters(key):
     assert int(out.degree[u]) == 16
 
 
+def test_refinement_can_restart_the_lattice_counters(key):
+    """reset_lattice_counters: the existing nodes of the new lattice restart n^a and n^s (the
+    reference's reading of the text after Eq. 6); those outside it keep theirs, and a cut
+    lattice node stays in V_u (only u' leaves it)."""
+    lo, hi = np.array([-4.0, -4]), np.array([20.0, 20])
+    u, reached, cut_nb, far = 14, 15, 8, 0  # (4, 4); (4, 8) and (0, 4) on its lattice; (-4, -4)
+    assert np.allclose(G.init_graph(G.GraphConfig(), lo, hi).pos[cut_nb], [0.0, 4.0])
+    for flag in (False, True):
+        cfg = G.GraphConfig(max_nodes=128, reset_lattice_counters=flag)
+        gs = G.init_graph(cfg, lo, hi)
+        idx = jnp.array([reached, far])
+        gs = gs.replace(successes=gs.successes.at[idx].set(2),
+                        attempts=gs.attempts.at[idx].set(3))
+        only_u = jnp.zeros(128, bool).at[u].set(True)  # the tie of u and cut_nb goes to u
+        out = G.make_refine(cfg, lo, hi)(_cut(gs, u, cut_nb), key, only_u)
+        assert int(out.num_refinements) == 1 and not bool(out.cut[u])
+        want = (0, 0) if flag else (2, 3)
+        assert (int(out.successes[reached]), int(out.attempts[reached])) == want
+        assert int(out.attempts[cut_nb]) == (0 if flag else 4) and bool(out.cut[cut_nb])
+        assert int(out.successes[far]) == 2 and int(out.attempts[far]) == 3
+
+
 def test_refinement_skips_points_outside_the_box(key):
     lo, hi = np.array([-4.0, -4]), np.array([20.0, 20])
     cfg = G.GraphConfig(max_nodes=128)
