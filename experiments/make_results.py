@@ -825,6 +825,11 @@ def render(figure_dir: str | None = None) -> tuple[str, str | None]:
         body += ["### Which cut node is refined, the planner alone (oracle agent, "
                  f"`experiments/oracle_refine_choice.py`, CPU; `{d}`)", "",
                  open(table).read().strip(), ""]
+    for table in sorted(glob.glob(os.path.join(ROOT, "results", "*", "contacts.md"))):
+        d = os.path.relpath(os.path.dirname(table), ROOT)
+        body += ["### Wall contacts against MJX's max_geom_pairs (C MuJoCo rollouts, "
+                 f"`experiments/wall_contact_pairs.py`, CPU; `{d}`)", "",
+                 open(table).read().strip(), ""]
     targets, speed = benchmark_tables()
     speed_text = None
     if speed:
