@@ -250,6 +250,21 @@ def ant_rk4():
                                                       compiler_options=ROLLOUT_OPTIONS)
 
 
+@pytest.fixture(scope="module")
+def ant_euler():
+    """The Euler option's rollout (`ant_rk4`'s reset serves it: the integrator acts in step)."""
+    from envs.ant_maze import AntMaze
+
+    env = AntMaze("u", integrator="Euler")
+
+    def one_step(s, a):
+        s = jax.vmap(env.step)(s, a)
+        return s, (s.pipeline_state.qpos, s.info["achieved_goal"])
+
+    return env, jax.jit(lambda s, a: jax.lax.scan(one_step, s, a),
+                        compiler_options=ROLLOUT_OPTIONS)
+
+
 def _roll(roll, state, actions):
     """Chunks of CHUNK steps through the shared compiled rollout: (qpos, xy) per step."""
     qpos, xy = [], []
@@ -370,8 +385,12 @@ def test_c_mujoco_pool_size_does_not_change_the_physics():
                                   _c_backend_rollout(pool, keys, actions))
 
 
-def test_ant_torso_never_enters_a_wall(ant_rk4, key):
-    env, reset, roll = ant_rk4
+@pytest.mark.parametrize("integrator", ["RK4", "Euler"])
+def test_ant_torso_never_enters_a_wall(ant_rk4, ant_euler, integrator, key):
+    """Also for the Euler option: its ant stops at the walls as the faithful one does."""
+    _, reset, roll = ant_rk4
+    if integrator == "Euler":
+        roll = ant_euler[1]
     s = reset(jax.random.split(key, ANTS))
     # Shoot the ant at the walls: a torso velocity of 6 units/s in 16 directions.
     ang = jnp.linspace(0, 2 * np.pi, ANTS, endpoint=False)
@@ -388,27 +407,20 @@ def test_ant_torso_never_enters_a_wall(ant_rk4, key):
     assert np.abs(xy).max() > 4.0  # they did travel far enough to meet walls
 
 
-def test_euler_option_keeps_the_ants_gait_close_to_rk4(ant_rk4):
+def test_euler_option_keeps_the_ants_gait_close_to_rk4(ant_rk4, ant_euler):
     """The faster integrator option: under a fixed open-loop gait the torso covers about as
     much ground (path length, 16 ants from the same 16 reset-noise starts) as with the faithful
     RK4 model. Where it ends up is not compared: the net displacement of one gait is chaotic
     (contacts; a change of XLA flags alone moved one ant's by a metre), and over these 16 ants
     Euler's mean net displacement is 2.36 against RK4's 1.47, in another direction, as is RK4's
     own at half the timestep (1.83); the path lengths are 9.46, 10.56 and 9.85."""
-    from envs.ant_maze import AntMaze
 
     t = jnp.arange(3 * CHUNK) * 0.1
     phase = jnp.array([0, 0.5, 1, 1.5, 1, 1.5, 0, 0.5]) * np.pi
     gait = np.asarray(30 * jnp.sin(2 * np.pi * 1.0 * t[:, None] + phase[None]))
     gait = np.repeat(gait[:, None], ANTS, axis=1)
     _, reset, roll_rk4 = ant_rk4
-    env_eul = AntMaze("u", integrator="Euler")
-
-    def one(s, a):
-        s = jax.vmap(env_eul.step)(s, a)
-        return s, (s.pipeline_state.qpos, s.info["achieved_goal"])
-
-    roll_eul = jax.jit(lambda s, a: jax.lax.scan(one, s, a), compiler_options=ROLLOUT_OPTIONS)
+    roll_eul = ant_euler[1]
     # The Euler model's reset is the RK4 one's (the integrator acts in step only).
     start = reset(jax.random.split(jax.random.key(0), ANTS))
     covered = {}
