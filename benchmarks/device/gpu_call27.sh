@@ -14,10 +14,10 @@ start=$SECONDS
 left() { echo $(( ${CALL_S:-580} - (SECONDS - start) )); }
 fits() { [ "$(left)" -ge "$1" ]; }
 source benchmarks/device/gpu_setup.sh
-fits 260 && e2e 260 --seeds 64 --num-envs 128 --episodes 128
+fits 300 && e2e 300 --seeds 64 --num-envs 128 --episodes 128
 fits 60 && env_row 60 --envs antmaze-u --batches 16384
 fits 55 && env_row 55 --envs antmaze-u --batches 4096 --plain --max-geom-pairs 4
-fits 120 && e2e 120 --seeds 1 --num-envs 128 --episodes 128
+fits 100 && e2e 100 --seeds 1 --num-envs 128 --episodes 128
 t=$(left); [ "$t" -gt 200 ] && t=200
 [ "$t" -gt 90 ] && e2e "$t" --seeds 8 --num-envs 128 --episodes 128 --integrator Euler
 echo "call took $((SECONDS - start)) s"
