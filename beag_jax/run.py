@@ -285,22 +285,43 @@ def compilation_cache_counter():
                     **{k: _cache_events[k] - start[k] for k in start}}
 
 
+COMPILE_ORDER_VAR = "BEAG_COMPILE_ORDER"
+COMPILE_ORDERS = ("side_by_side", "chained")
+
+
+def compile_order() -> str:
+    """How `train_run` compiles its programs, from $BEAG_COMPILE_ORDER: 'side_by_side' (the
+    default) starts every compile at once; 'chained' starts each once the one before is done
+    (init, then the epoch, then the evaluation, which then compiles while the first epochs
+    run). On this project's 2-core CPU side by side shortened a fresh AntMaze-U start-up by
+    11 s (session 30); on one H100 (session 32) the epoch took 59.9 s to compile beside the
+    others against 28.8 s alone, so there the epoch may be ready sooner chained
+    (benchmarks/README.md, "Next device-tool calls")."""
+    order = os.environ.get(COMPILE_ORDER_VAR, "side_by_side")
+    if order not in COMPILE_ORDERS:
+        raise ValueError(f"{COMPILE_ORDER_VAR}={order!r}; allowed: {COMPILE_ORDERS}")
+    return order
+
+
 class Compiling:
     """`lowered.compile()` on a thread of its own: XLA compiles without holding the GIL, so
     several programs compile side by side while the host goes on (a fresh run dispatches its
-    warm-up as soon as init is compiled). `result()` waits for the program (raising what
-    compiling raised); `seconds` is how long compiling took (None until done). A daemon thread,
-    not a ThreadPoolExecutor, whose workers the interpreter's exit would wait for: Ctrl-C
-    during start-up ends the process without waiting for the compiles."""
+    warm-up as soon as init is compiled). `after` (another Compiling, or None): start only
+    once that one is done. `result()` waits for the program (raising what compiling raised);
+    `seconds` is how long compiling took (None until done). A daemon thread, not a
+    ThreadPoolExecutor, whose workers the interpreter's exit would wait for: Ctrl-C during
+    start-up ends the process without waiting for the compiles."""
 
-    def __init__(self, lowered):
+    def __init__(self, lowered, after: Compiling | None = None):
         self.seconds = None
         self._done = threading.Event()
         self._out = self._error = None
-        threading.Thread(target=self._compile, args=(lowered,), daemon=True,
+        threading.Thread(target=self._compile, args=(lowered, after), daemon=True,
                          name="beag-compile").start()
 
-    def _compile(self, lowered):
+    def _compile(self, lowered, after):
+        if after is not None:
+            after._done.wait()
         t = time.perf_counter()
         try:
             self._out = lowered.compile()
@@ -396,6 +417,7 @@ def _train_seeds(cfg: TrainConfig, run_dir: str, seed_list: list[int],
                  stop_requested=None) -> RunResult:
     # The commit that runs is the one checked out now: a run can outlast several commits.
     sha = code_version()
+    order = compile_order()  # a bad $BEAG_COMPILE_ORDER is refused before anything is traced
     env = make_env(cfg)
     # validates the config before anything is traced
     trainer = make_train(cfg, env, make_distance_fn)
@@ -445,8 +467,11 @@ def _train_seeds(cfg: TrainConfig, run_dir: str, seed_list: list[int],
         init_lowered = init_fn.lower(keys, hp)
         init_compiled = Compiling(init_lowered)
         state_spec = on_placement(init_lowered.out_info)
-    epoch_compiled = Compiling(epoch_jit.lower(state_spec))
-    eval_compiled = Compiling(eval_jit.lower(state_spec))
+    chained = order == "chained"
+    epoch_compiled = Compiling(epoch_jit.lower(state_spec),
+                               after=init_compiled if chained and not resume else None)
+    eval_compiled = Compiling(eval_jit.lower(state_spec),
+                              after=epoch_compiled if chained else None)
     if resume:
         blank = checkpoint.blank_target(state_spec, placement)
         restored, step = checkpoint.restore(mgr, blank)
@@ -566,6 +591,7 @@ def _train_seeds(cfg: TrainConfig, run_dir: str, seed_list: list[int],
             "git_sha": sha,
             "cpu_count": os.cpu_count(),
             "wall_s": round(result.wall_s, 1), "startup_s": round(init_s, 1),
+            "compile_order": order,
             "epoch_compile_s": round(epoch_compiled.seconds, 1),
             "eval_compile_s": (round(eval_compiled.seconds, 1)
                                if eval_compiled.seconds is not None else None),

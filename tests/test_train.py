@@ -267,6 +267,37 @@ def test_config_json_round_trip_and_older_runs():
     assert old.failure_rule == "per_env"  # what those runs counted
 
 
+def test_bad_compile_order_is_refused_before_tracing(tmp_path, monkeypatch):
+    monkeypatch.setenv("BEAG_COMPILE_ORDER", "sideways")
+    with pytest.raises(ValueError, match="BEAG_COMPILE_ORDER='sideways'; allowed"):
+        train_run(tiny(), str(tmp_path / "run"), progress=False)
+    assert not (tmp_path / "run").exists()  # refused before the run directory was made
+
+
+def test_chained_compiles_start_when_the_one_before_is_done():
+    from beag_jax.run import Compiling
+
+    log = []
+
+    class Lowered:
+        def __init__(self, name):
+            self.name = name
+
+        def compile(self):
+            log.append(("start", self.name))
+            time.sleep(0.05)
+            log.append(("end", self.name))
+            return self.name
+
+    a = Compiling(Lowered("a"))
+    b = Compiling(Lowered("b"), after=a)
+    c = Compiling(Lowered("c"), after=b)
+    assert (c.result(), b.result(), a.result()) == ("c", "b", "a")
+    assert log == [("start", "a"), ("end", "a"), ("start", "b"), ("end", "b"),
+                   ("start", "c"), ("end", "c")]
+    assert all(x.seconds >= 0.05 for x in (a, b, c))  # each its own compile, not the wait
+
+
 def test_unknown_preset():
     with pytest.raises(ValueError, match="preset"):
         get_preset("fastest", "point-maze-u", envs.make("point-maze-u"))
@@ -296,11 +327,14 @@ def test_released_preset_builds_and_runs_one_epoch():
 
 
 def test_resume_gives_the_same_metrics_as_an_uninterrupted_run(tmp_path, monkeypatch):
-    """Also: a run outlives commits made meanwhile, and run_info keeps the one it started from."""
+    """Also: a run outlives commits made meanwhile, and run_info keeps the one it started from;
+    the interrupted run compiles its programs one after the other ($BEAG_COMPILE_ORDER
+    'chained'), the uninterrupted one side by side, and they learn the same."""
     cfg = tiny()
     full = train_run(cfg, str(tmp_path / "full"), seeds=[0, 1], progress=False,
                      checkpoint_every=1)
     monkeypatch.setenv("BEAG_GIT_SHA", "started-here")
+    monkeypatch.setenv("BEAG_COMPILE_ORDER", "chained")
 
     def commit_meanwhile(epoch, rows):
         monkeypatch.setenv("BEAG_GIT_SHA", "committed-later")
@@ -309,7 +343,10 @@ def test_resume_gives_the_same_metrics_as_an_uninterrupted_run(tmp_path, monkeyp
                      checkpoint_every=1, max_epochs=1, on_epoch=commit_meanwhile)
     assert part.epochs_done == 1 < full.epochs_done
     with open(tmp_path / "part" / "run_info.json") as f:
-        assert json.load(f)["git_sha"] == "started-here"
+        info = json.load(f)
+    assert info["git_sha"] == "started-here" and info["compile_order"] == "chained"
+    with open(tmp_path / "full" / "run_info.json") as f:
+        assert json.load(f)["compile_order"] == "side_by_side"
     resumed = train_run(cfg, str(tmp_path / "part"), seeds=[0, 1], progress=False,
                         checkpoint_every=1, resume=True)
     assert resumed.epochs_done == full.epochs_done
