@@ -107,9 +107,8 @@ def run_oracle(
     """Episodes of Algorithm 1 with the oracle mover, until g is reached or `episodes` run out.
 
     With `snapshot_every` > 0 the graph is kept after every refinement and every
-    `snapshot_every` episodes (for pictures). `refine_on_path`: Algorithm 6 draws from the cut
-    nodes of the route that needed V_u (`TrainConfig.refine_choice = 'on_path'`), not all of
-    V_u."""
+    `snapshot_every` episodes (for pictures). `refine_on_path`: Algorithm 6 breaks its ties toward
+    the cut nodes of the route that needed V_u (`TrainConfig.refine_choice = 'on_path'`)."""
     key = jax.random.key(0) if key is None else key
     lo, hi = np.asarray(layout.goal_low, float), np.asarray(layout.goal_high, float)
     gs = G.init_graph(graph_cfg, lo, hi)

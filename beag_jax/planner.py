@@ -281,8 +281,8 @@ def _route_by_sweeps(cfg, gs, start_cost, goal_cost, penalty, sweeps):
 
 def cut_nodes_on_paths(path: Path, cut: jax.Array) -> jax.Array:
     """(N,) bool: the nodes of V_u (`cut`) on those of the paths (one `Path` or a batch) that
-    needed V_u: Algorithm 5's v in P with v in V_u, from which the 'on_path' refinement choice
-    draws (`graph.choose_refinement_node`)."""
+    needed V_u: Algorithm 5's v in P with v in V_u, toward which the 'on_path' refinement choice
+    breaks Algorithm 6's ties (`graph.choose_refinement_node`)."""
     n = cut.shape[0]
     nodes = path.nodes.reshape(-1, path.nodes.shape[-1])
     needs = (path.status.reshape(-1, 1) == STATUS_NEEDS_CUT) & (nodes >= 0)
@@ -299,7 +299,7 @@ def make_plan_with_refinement(
 ) -> Callable[[GraphState, jax.Array, jax.Array, jax.Array, jax.Array], tuple[GraphState, Path]]:
     """Algorithm 5 in full: while every route needs V_u, refine (Algorithm 6), recompute the
     weights and search again, at most `max_refinements` times per call. With `on_path`,
-    Algorithm 6 draws from the cut nodes of the route found (`cut_nodes_on_paths`)."""
+    Algorithm 6 breaks its ties toward the cut nodes of the route found (`cut_nodes_on_paths`)."""
 
     def plan(gs, start, goal, removed, key):
         def cond(carry):

@@ -293,9 +293,9 @@ def compile_order() -> str:
     """How `train_run` compiles its programs, from $BEAG_COMPILE_ORDER: 'side_by_side' (the
     default) starts every compile at once; 'chained' starts each once the one before is done
     (init, then the epoch, then the evaluation, which then compiles while the first epochs
-    run). On this project's 2-core CPU side by side shortened a fresh AntMaze-U start-up by
-    11 s (session 30); on one H100 (session 32) the epoch took 59.9 s to compile beside the
-    others against 28.8 s alone, so there the epoch may be ready sooner chained
+    run). Side by side is what the start-up rows of this project's CPU were measured with
+    (README, "Command line"); on one H100 (session 32) the epoch took 59.9 s to compile beside
+    the others against 28.8 s alone, so there the epoch may be ready sooner chained
     (benchmarks/README.md, "Next device-tool calls")."""
     order = os.environ.get(COMPILE_ORDER_VAR, "side_by_side")
     if order not in COMPILE_ORDERS:
