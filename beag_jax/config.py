@@ -88,7 +88,7 @@ class TrainConfig:
     point maze, and on AntMaze-U no seed of five reached 0.9). 'per_tau_t': a node's failure
     counts only once tau_t steps have passed since its last counted one, the fastest one env
     can fail it, so the tau_n + 1 failures that cut a node span at least tau_n x tau_t steps
-    of learning (README)."""
+    of learning (README: slower on the point maze, and 0 of 5 AntMaze-U seeds at 0.9)."""
     reach_radius: float | None = None
     """A waypoint is reached within this distance; None = the env's delta_r (0.5 Ant)."""
     edge_weights: str = "critic"

@@ -363,11 +363,14 @@ def make_train(cfg: TrainConfig, env, make_distance_fn: MakeDistanceFn | None = 
         key, key_r = jax.random.split(ts.key)
         graph = ts.graph
         if cfg.refine_trigger == "path":
-            # Algorithm 6, once per pending request (one per chunk); 'on_path' draws u' from
-            # the cut nodes of the routes now walked that needed V_u.
-            among = (P.cut_nodes_on_paths(tracker.path, graph.cut)
-                     if cfg.refine_choice == "on_path" else None)
-            graph = skip_unless(ts.refine_pending, lambda g: refine(g, key_r, among), graph)
+            # Algorithm 6, once per pending request (one per chunk); 'on_path' breaks its ties
+            # toward the cut nodes of the routes now walked that needed V_u.
+            def refine_pending(g):
+                among = (P.cut_nodes_on_paths(tracker.path, g.cut)
+                         if cfg.refine_choice == "on_path" else None)
+                return refine(g, key_r, among)
+
+            graph = skip_unless(ts.refine_pending, refine_pending, graph)
         else:
             graph = _released_expand(graph, key_r)
         return ts.replace(graph=graph, key=key, refine_pending=jnp.zeros((), bool))

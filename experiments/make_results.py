@@ -820,16 +820,16 @@ def render(figure_dir: str | None = None) -> tuple[str, str | None]:
         for png in sorted(glob.glob(os.path.join(oracle, "*.png"))):
             body.append(f"![{os.path.basename(png)}]({os.path.relpath(png, ROOT)})")
         body.append("")
-    for table in sorted(glob.glob(os.path.join(ROOT, "results", "*", "refine_choice.md"))):
-        d = os.path.relpath(os.path.dirname(table), ROOT)
-        body += ["### Which cut node is refined, the planner alone (oracle agent, "
-                 f"`experiments/oracle_refine_choice.py`, CPU; `{d}`)", "",
-                 open(table).read().strip(), ""]
-    for table in sorted(glob.glob(os.path.join(ROOT, "results", "*", "contacts.md"))):
-        d = os.path.relpath(os.path.dirname(table), ROOT)
-        body += ["### Wall contacts against MJX's max_geom_pairs (C MuJoCo rollouts, "
-                 f"`experiments/wall_contact_pairs.py`, CPU; `{d}`)", "",
-                 open(table).read().strip(), ""]
+    # Tables written whole by an experiment script: file name -> heading.
+    for name, heading in (
+        ("refine_choice.md", "Which cut node is refined, the planner alone (oracle agent, "
+                             "`experiments/oracle_refine_choice.py`, CPU"),
+        ("contacts.md", "Wall contacts against MJX's max_geom_pairs (C MuJoCo rollouts, "
+                        "`experiments/wall_contact_pairs.py`, CPU"),
+    ):
+        for table in sorted(glob.glob(os.path.join(ROOT, "results", "*", name))):
+            d = os.path.relpath(os.path.dirname(table), ROOT)
+            body += [f"### {heading}; `{d}`)", "", open(table).read().strip(), ""]
     targets, speed = benchmark_tables()
     speed_text = None
     if speed:

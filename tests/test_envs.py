@@ -235,19 +235,22 @@ ANTS, CHUNK = 16, 40
 ROLLOUT_OPTIONS = {"xla_backend_optimization_level": 3}
 
 
+def _compiled_rollout(env):
+    """A jitted scan of vmapped env steps: (state, actions (T, B, nu)) -> (qpos, xy) per step."""
+    def one_step(s, a):
+        s = jax.vmap(env.step)(s, a)
+        return s, (s.pipeline_state.qpos, s.info["achieved_goal"])
+
+    return jax.jit(lambda s, a: jax.lax.scan(one_step, s, a), compiler_options=ROLLOUT_OPTIONS)
+
+
 @pytest.fixture(scope="module")
 def ant_rk4():
     from envs.ant_maze import AntMaze
 
     env = AntMaze("u")
-
-    def one_step(s, a):
-        s = jax.vmap(env.step)(s, a)
-        return s, (s.pipeline_state.qpos, s.info["achieved_goal"])
-
     # reset jitted too: run eagerly, MJX's forward pass dispatches op by op (about a minute).
-    return env, jax.jit(jax.vmap(env.reset)), jax.jit(lambda s, a: jax.lax.scan(one_step, s, a),
-                                                      compiler_options=ROLLOUT_OPTIONS)
+    return env, jax.jit(jax.vmap(env.reset)), _compiled_rollout(env)
 
 
 @pytest.fixture(scope="module")
@@ -256,13 +259,7 @@ def ant_euler():
     from envs.ant_maze import AntMaze
 
     env = AntMaze("u", integrator="Euler")
-
-    def one_step(s, a):
-        s = jax.vmap(env.step)(s, a)
-        return s, (s.pipeline_state.qpos, s.info["achieved_goal"])
-
-    return env, jax.jit(lambda s, a: jax.lax.scan(one_step, s, a),
-                        compiler_options=ROLLOUT_OPTIONS)
+    return env, _compiled_rollout(env)
 
 
 def _roll(roll, state, actions):
