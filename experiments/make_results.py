@@ -591,9 +591,10 @@ def benchmark_tables() -> tuple[list[str], list[str]]:
                                     "eval_lower_s": "-", "eval_compile_s": "-"})
     table("Training epoch end to end (xla_flags: XLA_FLAGS as the row ran, `-` = not recorded; "
           "see envs/xla_cpu.py):", "train_epoch",
-          ["env", "physics", "seeds", "num_envs", "updates_per_env_step", "batch", "xla_flags"],
+          ["env", "physics", "integrator", "seeds", "num_envs", "updates_per_env_step", "batch",
+           "xla_flags"],
           ["env_steps_per_s", "jit_s", "share_learner", "share_physics", "share_eval",
-           "share_planner_and_rest"], missing={"physics": "mjx"})
+           "share_planner_and_rest"], missing={"physics": "mjx", "integrator": "env default"})
     table("Start-up of a training process (`bench_startup.py`: from `train_run`'s call to its "
           "first epoch's end, less the next epoch's time; no compilation cache; every row "
           "kept, by the time it was measured, for A/B runs that alternate commits):",
@@ -656,7 +657,7 @@ TARGETS = [
     Target("2", "walls cost <= 1.3x the same ant without walls, batch >= 64 (CPU and GPU)",
            "any", lambda rows: [p for p in walls_cost_pairs(rows) if p[0]["batch"] >= 64],
            lambda p: _ratio(p, inverse=True), False, 1.3,
-           ["env", "integrator", "physics", "batch"]),
+           ["env", "integrator", "physics", "max_geom_pairs_read", "batch"]),
     Target("2", "CPU: AntMaze-U >= 1x C MuJoCo's `mujoco.rollout` on one core, same model",
            "cpu",
            lambda rows: [p for p in c_rollout_pairs(rows) if p[0]["env"] == "antmaze-u"],
@@ -686,7 +687,7 @@ TARGETS = [
            lambda rows: [r for r in rows if r["name"] == "train_epoch" and r["seeds"] >= 8
                          and r["env"].startswith("antmaze")],
            lambda r: r["env_steps_per_s"], True, 20000.0,
-           ["env", "seeds", "num_envs", "updates_per_env_step", "physics"]),
+           ["env", "seeds", "num_envs", "integrator", "updates_per_env_step", "physics"]),
 ]
 
 
