@@ -648,14 +648,24 @@ class Target(NamedTuple):
     cols: list[str]  # the columns that say which configuration a row ran
 
 
+def _keeps_wall_pairs(r: dict) -> bool:
+    """Whether an env row kept the trainer's wall pairs (rows before the field ran the default)."""
+    kept = r.get("max_geom_pairs_read", "-")
+    return not isinstance(kept, int) or kept >= 8
+
+
 def _ratio(pair, inverse=False):
     a, b = pair[0]["steps_per_s"], pair[1]["steps_per_s"]
     return b / a if inverse else a / b
 
 
 TARGETS = [
-    Target("2", "walls cost <= 1.3x the same ant without walls, batch >= 64 (CPU and GPU)",
-           "any", lambda rows: [p for p in walls_cost_pairs(rows) if p[0]["batch"] >= 64],
+    # Fewer wall pairs than the trainer's 8 drop contacts (README, "Walls' cost"): such rows
+    # are in the walls table, not here.
+    Target("2", "walls cost <= 1.3x the same ant without walls, batch >= 64 (CPU and GPU), "
+           "with the trainer's wall pairs",
+           "any", lambda rows: [p for p in walls_cost_pairs(rows) if p[0]["batch"] >= 64
+                                and _keeps_wall_pairs(p[0])],
            lambda p: _ratio(p, inverse=True), False, 1.3,
            ["env", "integrator", "physics", "max_geom_pairs_read", "batch"]),
     Target("2", "CPU: AntMaze-U >= 1x C MuJoCo's `mujoco.rollout` on one core, same model",

@@ -55,6 +55,24 @@ def test_a_target_named_for_an_h100_is_met_only_by_an_h100(card, met):
     assert cells[2:5] == [card, "2", "260"] and cells[6:] == ["240", met], cells
 
 
+def _env_row(env, steps_per_s, pairs):
+    return dict(name="env_step", device_kind="NVIDIA H100 80GB HBM3", git_sha="abc1234",
+                env=env, integrator="RK4", physics="envs.physics", batch=4096,
+                steps_per_s=steps_per_s, max_geom_pairs_read=pairs)
+
+
+def test_walls_target_counts_only_rows_that_keep_the_trainers_wall_pairs():
+    # 4 pairs (1.2x, drops contacts) is measured, but the target reads the 8-pair pair (1.36x).
+    rows = [_env_row("antmaze-u", 65000.0, 4), _env_row("antmaze-u-no-walls", 78000.0, 4),
+            _env_row("antmaze-u", 57000.0, 8), _env_row("antmaze-u-no-walls", 77520.0, 8)]
+    line = next(x for x in M.targets_table(rows, {}) if "walls cost" in x)
+    cells = [c.strip() for c in line.split("|")[1:-1]]
+    assert cells[3:5] == ["1", "1.36"] and cells[-1] == "no", cells
+    assert "max_geom_pairs_read 8" in cells[5], cells
+    # Both pairs stay in RESULTS.md's walls table.
+    assert len(M.walls_cost_pairs(rows)) == 2
+
+
 def _snapshot(run_dir, epoch, pos, cut, seeds=None):
     """A graphs/epoch_EEEE.npz as run.save_graph_snapshot writes it (every seed, a leading
     seed axis) or, with seeds=None, as older runs did (the first seed's graph only)."""
