@@ -157,6 +157,23 @@ def refined_nodes(snap: dict) -> np.ndarray:
     return interval < interval.max() - 1e-6
 
 
+def refined_between(before: dict, after: dict) -> list[tuple[tuple[float, ...], int]]:
+    """The nodes Algorithm 6 chose as u' between two snapshots of one seed's graph, as
+    (position, times chosen), in slot order. Snapshots that hold `refine_count` give it
+    exactly; for older ones a node of `before` whose interval shrank was chosen
+    log2(old / new) times, since refinement halves only u's interval among the nodes that
+    exist (new nodes chosen in the same span are missed there)."""
+    n0, n1 = int(before["num_nodes"]), int(after["num_nodes"])
+    if "refine_count" in before and "refine_count" in after:
+        times = np.asarray(after["refine_count"][:n1], np.int64)
+        times[:n0] -= np.asarray(before["refine_count"][:n0], np.int64)
+    else:
+        ratio = np.asarray(before["interval"][:n0]) / np.asarray(after["interval"][:n0])
+        times = np.round(np.log2(np.maximum(ratio, 1.0))).astype(np.int64)
+    pos = np.asarray(after["pos"][:n1])
+    return [(tuple(float(x) for x in pos[i]), int(times[i])) for i in np.flatnonzero(times > 0)]
+
+
 def draw_graph(ax, snap: dict, walls: np.ndarray | None, title: str = ""):
     """One graph snapshot: edges, nodes (reached / untried / cut), refined nodes larger."""
     n = int(snap["num_nodes"])

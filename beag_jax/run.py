@@ -96,8 +96,8 @@ def graph_snapshots(state: TrainState) -> dict[str, np.ndarray]:
     g, visits, epoch, env_steps = jax.device_get(
         (state.graph, state.visits, state.epoch, state.env_steps))
     return dict(pos=g.pos, neighbors=g.neighbors, cut=g.cut, successes=g.successes,
-                attempts=g.attempts, interval=g.interval, num_nodes=g.num_nodes,
-                visits=visits, epoch=epoch, env_steps=env_steps)
+                attempts=g.attempts, interval=g.interval, refine_count=g.refine_count,
+                num_nodes=g.num_nodes, visits=visits, epoch=epoch, env_steps=env_steps)
 
 
 def save_graph_snapshot(run_dir: str, state: TrainState, epoch: int, seeds: list[int]):

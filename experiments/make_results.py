@@ -12,6 +12,7 @@ written by `beag train` and brought back from the device tool by experiments/gpu
 from __future__ import annotations
 
 import glob
+import itertools
 import json
 import os
 import re
@@ -218,6 +219,8 @@ def summarize(run_dir: str) -> str:
         + ", ".join(f"{r['graph/refinements']:.0f}" for r in sorted(last, key=lambda r: r["seed"]))
         + ")",
     ]
+    lines += _refinement_order_text(run_dir, meta["seeds"],
+                                    {r["seed"]: r["graph/refinements"] for r in last})
     if all("train/timeout_gap" in r for r in last):  # (runs since 857116b)
         lines.append(_training_end_text(last))
     lines += _speed_lines(info, rows, info["steps_per_epoch_per_seed"] * len(meta["seeds"]))
@@ -353,6 +356,51 @@ def first_open_space_cut(run_dir: str, seed: int, first_seed: int, layout) -> in
         if np.any(cut & layout.free_space(np.asarray(g["pos"][:n]), margin=OPEN_SPACE_MARGIN)):
             return int(g["epoch"])
     return None
+
+
+def refinement_order(run_dir: str, seeds: list[int]) -> dict[int, list[tuple[int, tuple, int]]]:
+    """Per seed, the nodes Algorithm 6 refined, in order: (epoch of the first snapshot that
+    shows it, u's position, times), from consecutive graph snapshots (`plots.refined_between`).
+    Seeds the snapshots do not hold (older runs kept the first seed's graph only) are left
+    out."""
+    files = plots.graph_files(run_dir)
+    out = {}
+    for i, seed in enumerate(seeds):
+        try:
+            snaps = [plots.load_graph_snapshot(f, seed) for f in files]
+        except ValueError:
+            if i:
+                continue
+            snaps = [plots.load_graph_snapshot(f) for f in files]
+        out[seed] = [(int(b["epoch"]), pos, times) for a, b in itertools.pairwise(snaps)
+                     for pos, times in plots.refined_between(a, b)]
+    return out
+
+
+def _refinement_order_text(run_dir: str, seeds: list[int], counted: dict[int, float]
+                           ) -> list[str]:
+    """`counted`: each seed's graph/refinements at the end, which the snapshots should add up
+    to (they miss refinements after the last snapshot, or, in old ones, of new nodes)."""
+    order = refinement_order(run_dir, seeds)
+    if not order:
+        return []
+
+    def node(pos, times):
+        return "(" + ", ".join(f"{x:g}" for x in pos) + ")" + (f" x{times}" if times > 1 else "")
+
+    def shown(s, steps):
+        got = sum(t for _, _, t in steps)
+        return "" if got == counted[s] else f" (the snapshots show {got} of {counted[s]:.0f})"
+
+    refined = [f"seed {s}: " + ", ".join(f"{node(p, t)} by epoch {e}" for e, p, t in steps)
+               + shown(s, steps) for s, steps in order.items() if steps]
+    none = [str(s) for s, steps in order.items() if not steps and not counted[s]]
+    refined += [f"seed {s}: none{shown(s, steps)}" for s, steps in order.items()
+                if not steps and counted[s]]
+    if none:
+        refined.append(("seeds " if len(none) > 1 else "seed ") + ", ".join(none) + ": none")
+    return ["- nodes refined (Algorithm 6's u', from the graph snapshots): "
+            + "; ".join(refined)]
 
 
 def _layout(env_name: str):

@@ -149,3 +149,38 @@ def test_graph_snapshots_hold_every_seed_and_beag_plot_draws_any(runs, tmp_path,
         cli.main(["plot", str(old_run), "--seed", "7"])
     assert "holds only the run's first seed" in capsys.readouterr().err
     assert not list(old_run.glob("*.png"))
+
+
+def test_refined_between_names_algorithm_6s_choices_from_snapshots():
+    import jax
+    import jax.numpy as jnp
+
+    from beag_jax import graph as G
+    from beag_jax.plots import refined_between
+
+    lo, hi = np.array([-4.0, -4]), np.array([20.0, 20])
+    cfg = G.GraphConfig(max_nodes=128)
+    refine = jax.jit(G.make_refine(cfg, lo, hi))
+    key = jax.random.key(0)
+
+    def cut(gs, *idx):
+        return gs.replace(cut=gs.cut.at[jnp.array(idx)].set(True))
+
+    def snap(gs, counts=True):
+        keys = ("pos", "interval", "num_nodes") + (("refine_count",) if counts else ())
+        return {k: np.asarray(getattr(gs, k)) for k in keys}
+
+    a = G.init_graph(cfg, lo, hi)
+    b = refine(cut(a, 14), key)  # node 14 = (4, 4); its lattice's new nodes are slots 36-51
+    # Both cut at interval 2: the new node 40, never refined, goes first (Algorithm 6's
+    # breadth-first order), then node 14 a second time.
+    c = refine(refine(cut(b, 14, 40), key), key)
+    assert int(c.num_refinements) == 3
+    u40 = tuple(float(x) for x in np.asarray(b.pos[40]))
+    assert refined_between(snap(a), snap(b)) == [((4.0, 4.0), 1)]
+    assert refined_between(snap(b), snap(c)) == [((4.0, 4.0), 1), (u40, 1)]
+    assert refined_between(snap(a), snap(c)) == [((4.0, 4.0), 2), (u40, 1)]
+    # Older snapshots (no refine_count): read from the halved intervals of the nodes that
+    # existed, so node 40, made and refined in the same span, is missed, as documented.
+    assert refined_between(snap(b, False), snap(c, False)) == [((4.0, 4.0), 1), (u40, 1)]
+    assert refined_between(snap(a, False), snap(c, False)) == [((4.0, 4.0), 2)]
