@@ -409,6 +409,17 @@ def _layout(env_name: str):
     return getattr(envs.make(env_name), "layout", None)
 
 
+def _refined_at_walls(run_dir: str, seeds: list[int], layout) -> str:
+    """How many of the nodes Algorithm 6 refined (every seed the snapshots hold) lie within
+    `OPEN_SPACE_MARGIN` of a wall or of the goal box's edge, as "k of n"."""
+    order = refinement_order(run_dir, seeds) if layout is not None else {}
+    pts = np.array([p for steps in order.values() for _, p, _ in steps]).reshape(-1, 2)
+    if not order:
+        return "-"
+    near = ~layout.free_space(pts, margin=OPEN_SPACE_MARGIN)
+    return f"{int(near.sum())} of {len(pts)}"
+
+
 def refinement_table(runs: list[str], min_seeds: int = 3) -> list[str]:
     """Per env, its runs of at least `min_seeds` seeds, each run's seeds split by whether they
     refined their grid (graph/refinements in their last rows): how many reached 0.9 and their
@@ -446,6 +457,7 @@ def refinement_table(runs: list[str], min_seeds: int = 3) -> list[str]:
             elif len(known) < len(open_cuts):
                 cell = (cell or "none") + " of seeds " + ", ".join(map(str, known))
             cells.append(cell or "none")
+            cells.append(_refined_at_walls(d, r.meta["seeds"], layout))
             lines.append(f"| {os.path.basename(d)} | {r.steps:,} | " + " | ".join(cells) + " |")
         if lines:
             out += [f"### Refinement and success per seed: {env} (runs of {min_seeds}+ seeds)", "",
@@ -454,8 +466,10 @@ def refinement_table(runs: list[str], min_seeds: int = 3) -> list[str]:
                     "(`-`: none kept; older runs kept only the first seed's).", "",
                     "| run | env steps per seed | seeds that made no refinement | of them at 0.9 "
                     "| their final success | seeds that refined | of them at 0.9 | their final "
-                    "success | seeds that cut a node in open space (first epoch) |",
-                    "|---|---|---|---|---|---|---|---|---|", *lines, ""]
+                    "success | seeds that cut a node in open space (first epoch) | refined "
+                    f"nodes within {OPEN_SPACE_MARGIN:g} of a wall or the box's edge (the "
+                    "seeds the snapshots hold) |",
+                    "|---|---|---|---|---|---|---|---|---|---|", *lines, ""]
     return out
 
 

@@ -59,6 +59,21 @@ def test_released_odd_grid_and_random_layout(key):
     assert p.min() >= -4 and p.max() <= 20
 
 
+@pytest.mark.parametrize("origin, near_walls", [(None, 23), ((-2.0, -2.0), 8)])
+def test_grid_origin_moves_the_u_mazes_grid_off_its_wall_faces(origin, near_walls):
+    # README ("Which node is refined"): Algorithm 4's grid from L = (-4, -4) at delta0 = 4
+    # runs along the U-maze's wall faces; half an interval off, only the nodes inside the
+    # inner wall are near one.
+    from envs import layouts
+
+    u = layouts.LAYOUTS["u"]
+    cfg = G.GraphConfig(max_nodes=64, grid_origin=origin)
+    gs = G.init_graph(cfg, np.array(u.goal_low), np.array(u.goal_high))
+    pos = np.asarray(gs.pos)[:int(gs.num_nodes)]
+    assert len(pos) == 36
+    assert int(np.sum(~u.free_space(pos, margin=1.0))) == near_walls
+
+
 @pytest.mark.parametrize(
     "kw,match",
     [

@@ -119,3 +119,30 @@ def test_training_end_line_lists_each_seeds_timeouts_gap_and_flips():
     for r in rows:
         del r["train/upside_down"]
     assert M._training_end_text(rows).endswith("at a timeout 0.00, 2.35")
+
+
+def test_refined_nodes_are_listed_per_seed_and_counted_at_walls(tmp_path):
+    import numpy as np
+
+    run = tmp_path / "run"
+    (run / "graphs").mkdir(parents=True)
+    pos = np.array([[-4.0, 4.0], [8.0, 0.0], [16.0, 8.0]], np.float32)  # a wall face, 2 free
+
+    def write(epoch, counts):  # two seeds; seed 1 refines nothing
+        c = np.array([counts, [0, 0, 0]], np.int32)
+        np.savez(run / "graphs" / f"epoch_{epoch:04d}.npz", epoch=epoch, seeds=np.array([0, 1]),
+                 pos=np.stack([pos] * 2), interval=np.full((2, 3), 4.0, np.float32),
+                 refine_count=c, num_nodes=np.array([3, 3]))
+
+    write(0, [0, 0, 0])
+    write(1, [1, 0, 0])
+    write(2, [1, 2, 0])
+    assert M.refinement_order(str(run), [0, 1]) == {
+        0: [(1, (-4.0, 4.0), 1), (2, (8.0, 0.0), 2)], 1: []}
+    layout = M._layout("point-maze-u")  # the U layout
+    assert M._refined_at_walls(str(run), [0, 1], layout) == "1 of 2"
+    text = M._refinement_order_text(str(run), [0, 1], {0: 3.0, 1: 0.0})[0]
+    assert "seed 0: (-4, 4) by epoch 1, (8, 0) x2 by epoch 2" in text and "seed 1: none" in text
+    # A count the snapshots do not add up to is said, not hidden.
+    assert "(the snapshots show 3 of 4)" in M._refinement_order_text(str(run), [0, 1],
+                                                                     {0: 4.0, 1: 0.0})[0]
