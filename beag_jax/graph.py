@@ -75,9 +75,18 @@ class GraphConfig:
         if not isinstance(self.reset_lattice_counters, bool):
             raise ValueError(f"graph.reset_lattice_counters={self.reset_lattice_counters!r}; "
                              "must be True or False")
-        if self.grid_origin is not None and len(self.grid_origin) != len(goal_low):
-            raise ValueError(f"graph.grid_origin={self.grid_origin}; must give one coordinate "
-                             f"per goal axis ({len(goal_low)}) or be None")
+        if self.grid_origin is not None:
+            if len(self.grid_origin) != len(goal_low):
+                raise ValueError(f"graph.grid_origin={self.grid_origin}; must give one "
+                                 f"coordinate per goal axis ({len(goal_low)}) or be None")
+            # Within one interval below L (the released odd grids start at L - 1 with
+            # delta0 = 2) and below U, so the grid covers the goal box and starts in it.
+            o = np.asarray(self.grid_origin, np.float64)
+            if not (np.all(o > goal_low - self.delta0) and np.all(o < goal_high)):
+                raise ValueError(
+                    f"graph.grid_origin={tuple(self.grid_origin)}; each coordinate must lie in "
+                    f"(L - delta0, U) = ({[float(x) for x in goal_low - self.delta0]}, "
+                    f"{[float(x) for x in goal_high]})")
         if not self.refine_bounds_margin >= 0:
             raise ValueError(f"graph.refine_bounds_margin={self.refine_bounds_margin}; "
                              "must be >= 0")

@@ -83,6 +83,9 @@ def test_grid_origin_moves_the_u_mazes_grid_off_its_wall_faces(origin, near_wall
         ({"connectivity": "king"}, "connectivity"),
         ({"max_degree": 4}, "max_degree"),
         ({"grid_origin": (0.0,)}, r"grid_origin=\(0.0,\); must give one coordinate per"),
+        ({"grid_origin": (30.0, 30.0)}, r"grid_origin=\(30.0, 30.0\); each coordinate must "
+                                        r"lie in \(L - delta0, U\)"),
+        ({"grid_origin": (-8.0, 0.0)}, r"grid_origin=\(-8.0, 0.0\)"),
         ({"refine_bounds_margin": -1.0}, "refine_bounds_margin=-1.0"),
         ({"random_edge_radius": 0.0}, "random_edge_radius=0.0"),
     ],
