@@ -149,8 +149,9 @@ class TrainConfig:
         evaluation: every `eval_every` epochs and the last (`last_epoch`)."""
         return (epoch % self.eval_every == 0) | (epoch == last_epoch)
 
-    def rounding_notes(self) -> list[str]:
-        """Where whole rounds of parallel episodes change an episode count that was asked for."""
+    def rounding_notes(self, env=None) -> list[str]:
+        """Where whole rounds of parallel episodes change an episode count that was asked for,
+        and (given the env) where whole epochs change the env steps asked for."""
         notes = []
         if self.episodes_per_epoch_run != self.episodes_per_epoch:
             notes.append(f"an epoch runs {self.episodes_per_epoch_run} training episodes "
@@ -162,6 +163,12 @@ class TrainConfig:
                          f"({self.warmup_rounds} round(s) of {self.warmup_parallel} parallel "
                          "envs), not warmup_episodes="
                          f"{self.warmup_episodes}")
+        if env is not None:
+            warm, epoch, n = self.warmup_steps(env), self.steps_per_epoch(env), self.num_epochs(env)
+            if warm + n * epoch != self.total_env_steps:
+                notes.append(f"the run takes {warm + n * epoch:,} env steps per seed (warm-up "
+                             f"{warm:,} + {n} epoch(s) of {epoch:,}), not total_env_steps="
+                             f"{self.total_env_steps:,}")
         return notes
 
     @property

@@ -100,7 +100,8 @@ class GraphConfig:
         if n0 > self.max_nodes:
             raise ValueError(
                 f"graph.max_nodes={self.max_nodes} is smaller than the initial graph "
-                f"({n0} nodes for delta0={self.delta0} over [{list(goal_low)}, {list(goal_high)}])"
+                f"({n0} nodes for delta0={self.delta0} over "
+                f"[{[float(x) for x in goal_low]}, {[float(x) for x in goal_high]}])"
             )
         if self.layout == "grid":
             k = len(goal_low)

@@ -424,7 +424,7 @@ def _train_seeds(cfg: TrainConfig, run_dir: str, seed_list: list[int],
     os.makedirs(run_dir, exist_ok=True)
     if not resume:
         _write_meta(run_dir, cfg, seed_list, base_seed, trainer, hparams, make_distance_fn)
-        for note in cfg.rounding_notes():
+        for note in cfg.rounding_notes(env):
             print("note:", note)
     keys = seed_keys(base_seed, seed_list)
     hp = jax.vmap(lambda i: default_hparams(cfg, env, **{f: jnp.asarray(v)[i]

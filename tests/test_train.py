@@ -224,6 +224,15 @@ def test_a_warm_up_rounded_up_to_whole_rounds_is_said():
     assert tiny().rounding_notes() == []
 
 
+def test_env_steps_rounded_up_to_whole_epochs_are_said():
+    env = envs.make("point-maze-u", max_episode_steps=40)
+    assert tiny().rounding_notes(env) == []  # 80 of warm-up + 4 epochs of 80 = 400
+    cfg = tiny(total_env_steps=410)
+    assert cfg.num_epochs(env) == 5
+    assert cfg.rounding_notes(env) == ["the run takes 480 env steps per seed (warm-up 80 + 5 "
+                                       "epoch(s) of 80), not total_env_steps=410"]
+
+
 def test_a_config_is_refused_with_another_environment():
     with pytest.raises(ValueError, match="env='point-maze-u', but the environment passed is "
                                          "'reacher3d-wall'"):
