@@ -43,7 +43,9 @@ class GraphConfig:
     delta0: float = 4.0
     """Initial grid interval delta_0 (paper: 4 for every AntMaze)."""
     grid_origin: tuple[float, ...] | None = None
-    """First grid coordinate per axis; None = the goal box's lower bound L (Algorithm 4)."""
+    """First grid coordinate per axis, each in (L - delta0, U); None = the goal box's lower
+    bound L (Algorithm 4). On the ant mazes L lies on wall faces; half an interval up takes
+    the grid off them (README, "Where the refined nodes lie")."""
     connectivity: str = "linf"
     """'linf': edges where ||u-v||_inf = delta (8 neighbours in 2-D, 26 in 3-D, the paper);
     'axis': only axis-aligned neighbours (4 in 2-D, 6 in 3-D, the released code)."""

@@ -61,7 +61,7 @@ def test_released_odd_grid_and_random_layout(key):
 
 @pytest.mark.parametrize("origin, near_walls", [(None, 23), ((-2.0, -2.0), 8)])
 def test_grid_origin_moves_the_u_mazes_grid_off_its_wall_faces(origin, near_walls):
-    # README ("Which node is refined"): Algorithm 4's grid from L = (-4, -4) at delta0 = 4
+    # README ("Where the refined nodes lie"): Algorithm 4's grid from L = (-4, -4) at delta0 = 4
     # runs along the U-maze's wall faces; half an interval off, only the nodes inside the
     # inner wall are near one.
     from envs import layouts
