@@ -897,6 +897,8 @@ def render(figure_dir: str | None = None) -> tuple[str, str | None]:
     for name, heading in (
         ("refine_choice.md", "Which cut node is refined, the planner alone (oracle agent, "
                              "`experiments/oracle_refine_choice.py`, CPU"),
+        ("grid_origin.md", "Where the grid starts, the planner alone (oracle agent, "
+                           "`experiments/oracle_refine_choice.py --study grid_origin`, CPU"),
         ("contacts.md", "Wall contacts against MJX's max_geom_pairs (C MuJoCo rollouts, "
                         "`experiments/wall_contact_pairs.py`, CPU"),
     ):
