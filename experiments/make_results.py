@@ -336,21 +336,28 @@ OPEN_SPACE_MARGIN = 1.0
 cutting it was the agent's failure, not the maze's."""
 
 
+def seed_snapshots(run_dir: str, seed: int, first_seed: int) -> list[dict] | None:
+    """`seed`'s graph snapshots in epoch order; None where they do not hold it (written
+    before snapshots kept every seed, they hold the run's `first_seed` only)."""
+    snaps = []
+    for path in plots.graph_files(run_dir):
+        try:
+            snaps.append(plots.load_graph_snapshot(path, seed))
+        except ValueError:
+            if seed != first_seed:
+                return None
+            snaps.append(plots.load_graph_snapshot(path))
+    return snaps
+
+
 def first_open_space_cut(run_dir: str, seed: int, first_seed: int, layout) -> int | None | str:
     """The first epoch whose graph snapshot has a cut node in open space
     (`OPEN_SPACE_MARGIN`), None if none has; "-" where the snapshots do not hold `seed`
-    (written before they kept every seed, they hold the run's `first_seed`) or the env has
-    no maze layout."""
-    files = plots.graph_files(run_dir)
-    if layout is None or not files:
+    (`seed_snapshots`) or the env has no maze layout."""
+    snaps = seed_snapshots(run_dir, seed, first_seed) if layout is not None else None
+    if not snaps:
         return "-"
-    for path in files:
-        try:
-            g = plots.load_graph_snapshot(path, seed)
-        except ValueError:
-            if seed != first_seed:
-                return "-"
-            g = plots.load_graph_snapshot(path)
+    for g in snaps:
         n = int(g["num_nodes"])
         cut = np.asarray(g["cut"][:n], bool)
         if np.any(cut & layout.free_space(np.asarray(g["pos"][:n]), margin=OPEN_SPACE_MARGIN)):
@@ -363,17 +370,12 @@ def refinement_order(run_dir: str, seeds: list[int]) -> dict[int, list[tuple[int
     shows it, u's position, times), from consecutive graph snapshots (`plots.refined_between`).
     Seeds the snapshots do not hold (older runs kept the first seed's graph only) are left
     out."""
-    files = plots.graph_files(run_dir)
     out = {}
-    for i, seed in enumerate(seeds):
-        try:
-            snaps = [plots.load_graph_snapshot(f, seed) for f in files]
-        except ValueError:
-            if i:
-                continue
-            snaps = [plots.load_graph_snapshot(f) for f in files]
-        out[seed] = [(int(b["epoch"]), pos, times) for a, b in itertools.pairwise(snaps)
-                     for pos, times in plots.refined_between(a, b)]
+    for seed in seeds:
+        snaps = seed_snapshots(run_dir, seed, seeds[0])
+        if snaps:
+            out[seed] = [(int(b["epoch"]), pos, times) for a, b in itertools.pairwise(snaps)
+                         for pos, times in plots.refined_between(a, b)]
     return out
 
 
