@@ -106,8 +106,9 @@ class TrainConfig:
     refined, ties at random. 'on_path': the same order, with its ties broken toward the cut
     nodes of the routes that asked for the refinement (Algorithm 5's v in P with v in V_u: the
     envs' current paths that needed V_u when the chunk's refinement is applied), then at
-    random. Not the default: on AntMaze-U seeds 0-4 it gave 4 of 5 at 0.9 against the draw's
-    3, but the seed that made the difference never refined (README, 'Which node is refined')."""
+    random. Not the default: on AntMaze-U seeds 0-4 it gave 4 of 5 at 0.9 where the draw gave
+    three, but the seed that made the difference never refined (README, 'Which node is
+    refined')."""
     replan_after_refinement: bool = False
     """Algorithm 5 refines and searches again within one FindPath, so no env walks a path
     through V_u on the refined graph. Here FindPath's refinement requests are served at the
