@@ -18,6 +18,7 @@ import argparse
 import dataclasses
 import os
 import sys
+import time
 
 import jax
 
@@ -37,13 +38,18 @@ def peak_bytes():
         return None
 
 
-def epoch_time(cfg, env, seeds, with_eval=False):
-    """(compile s, run s, env steps per seed) of one jitted, vmapped epoch; with_eval also
-    (compile s, run s) of the epoch's evaluation alone (it is part of the epoch's run)."""
+def initial_state(cfg, env, seeds):
+    """The vmapped training state after `init` (warm-up episodes included) for seeds 0..n-1."""
+    init = jax.jit(jax.vmap(make_train(cfg, env).init))
+    return jax.block_until_ready(init(seed_keys(0, list(range(seeds)))))
+
+
+def epoch_time(cfg, env, state, with_eval=False):
+    """(compile s, run s, env steps per seed) of one jitted, vmapped epoch from `state`,
+    timed on its second run; with_eval also (compile s, run s) of the epoch's evaluation
+    alone (it is part of the epoch's run)."""
     tr = make_train(cfg, env)
-    init = jax.jit(jax.vmap(tr.init))
     ep = jax.jit(jax.vmap(tr.epoch))
-    state = jax.block_until_ready(init(seed_keys(0, list(range(seeds)))))
     first, run, _ = timed(lambda s: ep(s)[0].env_steps, state, repeats=1)
     out = (first - run, run, tr.steps_per_epoch)
     if with_eval:
@@ -51,6 +57,19 @@ def epoch_time(cfg, env, seeds, with_eval=False):
         e_first, e_run, _ = timed(ev, state, repeats=1)
         out += (e_first - e_run, e_run)
     return out
+
+
+def learner_off_run_s(cfg, env, state):
+    """Seconds of one epoch from `state` with the learner off (updates_per_env_step = 0).
+    Its state has the same shapes (the schedule only enters the epoch), so the main row's
+    state is reused, and it is compiled ahead and run once: the device's one-off start-up was
+    paid by the main row, and at 64 seeds on an H100 a second init and a second timed run
+    would not fit a 400 s call (session 34)."""
+    tr = make_train(dataclasses.replace(cfg, updates_per_env_step=0.0), env)
+    ep = jax.jit(jax.vmap(tr.epoch)).lower(state).compile()
+    t0 = time.perf_counter()
+    jax.block_until_ready(ep(state)[0].env_steps)
+    return time.perf_counter() - t0
 
 
 def main():
@@ -82,7 +101,8 @@ def main():
     env = make_env(cfg)
     rows = []
     for s in a.seeds:
-        comp, run, steps, eval_comp, eval_run = epoch_time(cfg, env, s, with_eval=True)
+        state = initial_state(cfg, env, s)
+        comp, run, steps, eval_comp, eval_run = epoch_time(cfg, env, state, with_eval=True)
         total = steps * s
         fields = dict(env=a.env, preset=a.preset, seeds=s, num_envs=a.num_envs,
                       integrator=a.integrator or "env default", physics=a.physics,
@@ -94,7 +114,7 @@ def main():
         rows.append(row("train_epoch", **fields))
         emit(rows[-1:], a.out)  # before the ablations, which may not fit a time box
         if a.ablate:
-            _, run_nl, _ = epoch_time(dataclasses.replace(cfg, updates_per_env_step=0.0), env, s)
+            run_nl = learner_off_run_s(cfg, env, state)
             _, phys_run, _ = bench_env(env, s * a.num_envs, t_len)
             phys = phys_run * (steps / (a.num_envs * t_len))
             fields.update(share_learner=round(max(run - run_nl, 0) / run, 3),

@@ -208,7 +208,8 @@ def summarize(run_dir: str) -> str:
         f"- final evaluation success{final_at} (final distance <= env rule): "
         f"{succ.mean():.2f} +- "
         f"{succ.std():.2f}; strict (within delta_r): {strict.mean():.2f}; best per seed: "
-        + ", ".join(f"{best[s]:.1f}" for s in meta["seeds"]),
+        + ", ".join(f"{best[s]:.1f}" for s in meta["seeds"])
+        + _final_dist_text(final),
         "- env steps to 0.9 success per seed: "
         + ", ".join("not reached" if t is None else f"{t:,}" + _at_clock(rows, s, clock)
                     for s, t in zip(meta["seeds"], to09, strict=True)),
@@ -377,6 +378,15 @@ def refinement_order(run_dir: str, seeds: list[int]) -> dict[int, list[tuple[int
             out[seed] = [(int(b["epoch"]), pos, times) for a, b in itertools.pairwise(snaps)
                          for pos, times in plots.refined_between(a, b)]
     return out
+
+
+def _final_dist_text(final):
+    """The last evaluation's mean final distance to the goal per seed: a seed stuck short of
+    the goal (e.g. behind a wall) shows here where its success reads only 0."""
+    if not all("eval/final_dist" in r for r in final):
+        return ""
+    return "; final distance to the goal per seed: " + ", ".join(
+        f"{r['eval/final_dist']:.2f}" for r in sorted(final, key=lambda r: r["seed"]))
 
 
 def _refinement_order_text(run_dir: str, seeds: list[int], counted: dict[int, float]

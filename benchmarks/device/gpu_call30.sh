@@ -1,13 +1,11 @@
 #!/usr/bin/env bash
-# Device-tool call 30 (CALL_S, default 580 s): what gpu_call27.sh left of issue 5's end-to-end
-# rows on an H100. Session 33's 64-seed row (24,425 env steps/s) took its whole 300 s timeout
-# before its learner-off and physics-only shares, and the 1-seed row did not fit 100 s (the
-# epoch compiles in about 60 s and the evaluation in 20 s before anything is timed).
+# Device-tool call 30 (CALL_S, default 580 s): the 64-seed end-to-end AntMaze-U row with its
+# learner-off and physics-only shares, the one end-to-end row issue 5 still lacks on an H100.
+# Sessions 33 and 34 gave it 300 s and 400 s: both times the main row (24,425 and 24,256 env
+# steps/s; jit 87 s, two timed epochs of 68 s, evaluation compile 30 s) used the timeout before
+# the shares; bench_train.py now reuses the main row's state for the learner-off epoch and runs
+# it once, and the whole call goes to this row.
 start=$SECONDS
-left() { echo $(( ${CALL_S:-580} - (SECONDS - start) )); }
-fits() { [ "$(left)" -ge "$1" ]; }
 source benchmarks/device/gpu_setup.sh
-fits 400 && e2e 400 --seeds 64 --num-envs 128 --episodes 128
-t=$(left); [ "$t" -gt 170 ] && t=170
-[ "$t" -gt 130 ] && e2e "$t" --seeds 1 --num-envs 128 --episodes 128
+e2e $(( ${CALL_S:-580} - 20 )) --seeds 64 --num-envs 128 --episodes 128
 echo "call took $((SECONDS - start)) s"
