@@ -22,12 +22,12 @@ import envs  # noqa: E402
 from benchmarks.common import emit, random_rollout, row, timed  # noqa: E402
 
 
-def bench_env(env, batch: int, steps: int):
+def bench_env(env, batch: int, steps: int, repeats: int = 2):
     reset = jax.jit(jax.vmap(env.reset))
     state = reset(jax.random.split(jax.random.key(0), batch))
 
     rollout = random_rollout(env, batch, steps, select=lambda s: s.obs)
-    first, run, obs = timed(rollout, state, jax.random.key(1), repeats=2)
+    first, run, obs = timed(rollout, state, jax.random.key(1), repeats=repeats)
     assert bool(jnp.all(jnp.isfinite(obs))), "non-finite observation"
     return first - run, run, batch * steps / run
 

@@ -2,12 +2,14 @@
 physics, learner and planner, compile time and peak device memory.
 
 Shares are measured by ablation on the same config: the evaluation alone, the epoch with the
-learner off (updates_per_env_step = 0) and a physics-only rollout of the same number of env
-steps. Each is timed apart, so they need not add up: `share_planner_and_rest` is what the
-learner-off epoch has left after physics and the evaluation, kept signed (a negative value
-says the standalone rollout or evaluation ran slower than inside the epoch, not that the
-planner is free), and `share_physics` is the standalone rollout's time as measured. The row
-without shares is printed first, so a time-boxed call keeps it.
+learner off (updates_per_env_step = 0) and a physics-only rollout of the same envs (random
+actions, at most PHYSICS_STEPS vector steps, scaled to the epoch's env steps; rows since session
+34 give the steps as `physics_rollout_steps`). Each is timed apart, so they need not add up:
+`share_planner_and_rest` is what the learner-off epoch has left after physics and the
+evaluation, kept signed (a negative value says the standalone rollout or evaluation ran slower
+than inside the epoch, not that the planner is free), and `share_physics` is the standalone
+rollout's time as measured. The row without shares is printed first, so a time-boxed call
+keeps it.
 
     python benchmarks/bench_train.py --env antmaze-u --seeds 1 8 --out benchmarks/rows.jsonl
 """
@@ -29,6 +31,8 @@ from beag_jax.run import make_env, seed_keys  # noqa: E402
 from beag_jax.train import make_train  # noqa: E402
 from benchmarks.bench_env_step import bench_env  # noqa: E402
 from benchmarks.common import emit, row, timed  # noqa: E402
+
+PHYSICS_STEPS = 50
 
 
 def peak_bytes():
@@ -115,9 +119,14 @@ def main():
         emit(rows[-1:], a.out)  # before the ablations, which may not fit a time box
         if a.ablate:
             run_nl = learner_off_run_s(cfg, env, state)
-            _, phys_run, _ = bench_env(env, s * a.num_envs, t_len)
-            phys = phys_run * (steps / (a.num_envs * t_len))
-            fields.update(share_learner=round(max(run - run_nl, 0) / run, 3),
+            # a rollout of at most PHYSICS_STEPS vector steps, scaled to the epoch's: physics
+            # time is linear in the steps, and 64 seeds x 128 envs x 200 steps took too long
+            # for a call beside the rest (session 34)
+            n = min(t_len, PHYSICS_STEPS)
+            _, phys_run, _ = bench_env(env, s * a.num_envs, n, repeats=1)
+            phys = phys_run * (steps / (a.num_envs * n))
+            fields.update(physics_rollout_steps=n,
+                          share_learner=round(max(run - run_nl, 0) / run, 3),
                           share_physics=round(phys / run, 3),
                           share_planner_and_rest=round((run_nl - phys - eval_run) / run, 3))
             rows.append(row("train_epoch", **fields))

@@ -1,11 +1,15 @@
 #!/usr/bin/env bash
-# Device-tool call 30 (CALL_S, default 580 s): the 64-seed end-to-end AntMaze-U row with its
-# learner-off and physics-only shares, the one end-to-end row issue 5 still lacks on an H100.
-# Sessions 33 and 34 gave it 300 s and 400 s: both times the main row (24,425 and 24,256 env
-# steps/s; jit 87 s, two timed epochs of 68 s, evaluation compile 30 s) used the timeout before
-# the shares; bench_train.py now reuses the main row's state for the learner-off epoch and runs
-# it once, and the whole call goes to this row.
+# Device-tool call 30 (CALL_S, default 580 s): end-to-end AntMaze-U rows with their
+# learner-off and physics-only shares, which no H100 row has yet, at each seed count in SEEDS
+# (default "64 8 1"), each given what is left of the call (its main row is written before its
+# shares, so a cut row keeps its speed). Sessions 33 and 34 gave the 64-seed row 300 s and
+# 400 s: both times the main row (jit 87 s, two timed epochs of 68 s, evaluation compile 30 s)
+# used the timeout before the shares. bench_train.py now reuses the main row's state for the
+# learner-off epoch, runs it once and times physics over at most 50 vector steps.
 start=$SECONDS
+left() { echo $(( ${CALL_S:-580} - (SECONDS - start) )); }
 source benchmarks/device/gpu_setup.sh
-e2e $(( ${CALL_S:-580} - 20 )) --seeds 64 --num-envs 128 --episodes 128
+for s in ${SEEDS:-64 8 1}; do
+  [ "$(left)" -ge 130 ] && e2e "$(( $(left) - 5 ))" --seeds "$s" --num-envs 128 --episodes 128
+done
 echo "call took $((SECONDS - start)) s"
