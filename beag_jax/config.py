@@ -21,7 +21,7 @@ from beag_jax.planner import PlannerConfig
 EDGE_WEIGHTS = ("critic", "euclidean", "constant")
 REFINE_TRIGGERS = ("path", "released")
 REFINE_CHOICES = ("any", "on_path")
-FAILURE_RULES = ("per_round", "per_env", "per_tau_t")
+FAILURE_RULES = ("per_round", "per_env", "per_tau_t", "per_step")
 PRESETS = ("paper", "released-code")
 
 
@@ -88,7 +88,12 @@ class TrainConfig:
     point maze, and on AntMaze-U no seed of five reached 0.9). 'per_tau_t': a node's failure
     counts only once tau_t steps have passed since its last counted one, the fastest one env
     can fail it, so the tau_n + 1 failures that cut a node span at least tau_n x tau_t steps
-    of learning (README: slower on the point maze, and 0 of 5 AntMaze-U seeds at 0.9)."""
+    of learning (README: slower on the point maze, and 0 of 5 AntMaze-U seeds at 0.9).
+    'per_step': envs timing out on a node at the same step add 1 (one policy's one trial, as
+    one env's timeout is); timeouts at other steps each count, as under per_env. Aimed at the
+    round's first chases, which start together and time out together: under per_env they cut
+    AntMaze-U's free node (4, 0) beside the start in the first epoch of the seeds that failed
+    (README, "Events from the parallel environments"). Not yet run on AntMaze."""
     reach_radius: float | None = None
     """A waypoint is reached within this distance; None = the env's delta_r (0.5 Ant)."""
     edge_weights: str = "critic"

@@ -145,6 +145,21 @@ def round_failures(tracker: Tracker, node: jax.Array, failed: jax.Array):
             round_fails - tracker.round_fails)
 
 
+def simultaneous_failures(node: jax.Array, failed: jax.Array, n: int) -> jax.Array:
+    """Failures to add to n^a under `failure_rule='per_step'` (Algorithm 1 across envs).
+
+    Envs of one seed that time out on a node at the same step chased it with one policy from
+    like states, for the same tau_t steps: one trial, as one env's timeout is. So a node gains
+    at most 1 per step, however many envs fail it together; failures at other steps each
+    count. With one env this is Algorithm 1's count (one env fails at most one node a step).
+
+    Args: node (E,) int32, each env's waypoint (-1: chasing g); failed (E,) bool, it timed out
+      this step; n, the graph's capacity.
+    Returns the (N,) int32 failures to add this step (0 or 1 per node).
+    """
+    return jnp.minimum(G.count_per_node(node, failed, n), 1)
+
+
 NEVER_COUNTED = -(2**30)
 """`Tracker.counted_at` of a node with no failure counted this round: any step is tau_t past it."""
 
@@ -467,6 +482,8 @@ def make_train(cfg: TrainConfig, env, make_distance_fn: MakeDistanceFn | None = 
         elif cfg.failure_rule == "per_tau_t":
             tracker, failed = paced_failures(tracker, node, timeout & ~reached, t,
                                              ts.hparams.tau_t)
+        elif cfg.failure_rule == "per_step":
+            failed = simultaneous_failures(node, timeout & ~reached, n)
         else:
             failed = G.count_per_node(node, timeout & ~reached, n)
         graph = G.record_counts(ts.graph, G.count_per_node(node, reached, n), failed,

@@ -182,7 +182,7 @@ def test_evaluation_does_not_change_training_state(compiled):
     ({"agent": AgentConfig(lr_critic=0.0)}, "lr_critic"),
     ({"integrator": "Verlet"}, "integrator"),
     ({"warmup_envs": 15}, "warmup_envs"),
-    ({"failure_rule": "per_step"}, "failure_rule"),
+    ({"failure_rule": "per_episode"}, "failure_rule"),
     ({"integrator": "Euler"}, "integrator"),  # point-maze-u has no MuJoCo model
     ({"physics": "bullet"}, "physics"),
     ({"physics": "mujoco"}, "physics"),  # nor here
@@ -1092,6 +1092,23 @@ def test_paced_failures_with_one_env_is_algorithm_1s_count():
         t += tau_t + 1 + int(rng.integers(0, 3))
 
 
+def test_simultaneous_failures_count_a_node_once_per_step():
+    """failure_rule='per_step', hand-worked: three envs failing node 2 at one step add 1 to it,
+    one env failing node 1 adds 1, an env chasing g (-1) or not timed out adds nothing; the
+    next step's failures count again."""
+    import jax.numpy as jnp
+
+    from beag_jax.train import simultaneous_failures
+
+    steps = [  # (waypoint per env, timed out per env) -> failures added per node
+        ([2, 2, 2, 1, -1, 0], [True, True, True, True, True, False], [0, 1, 1, 0]),
+        ([2, 3, 3, 1, 0, 0], [True, True, True, False, False, False], [0, 0, 1, 1]),
+    ]
+    for node, failed, want in steps:
+        added = simultaneous_failures(jnp.array(node, jnp.int32), jnp.array(failed), 4)
+        np.testing.assert_array_equal(added, want)
+
+
 def _first_epoch(rule, num_envs):
     cfg = tiny(failure_rule=rule, num_envs=num_envs, episodes_per_epoch=num_envs, tau_t=5,
                warmup_envs=num_envs)
@@ -1102,9 +1119,10 @@ def _first_epoch(rule, num_envs):
 
 def test_failure_rule_reaches_the_trainer():
     """Four envs from the same start, whose timeouts on shared waypoints coincide: 'per_env'
-    counts more attempts in total than 'per_round' and 'per_tau_t', which still count some."""
+    counts more attempts in total than 'per_round', 'per_tau_t' and 'per_step', which still
+    count some."""
     a_env = np.asarray(_first_epoch("per_env", 4).graph.attempts)
-    for rule in ("per_round", "per_tau_t"):
+    for rule in ("per_round", "per_tau_t", "per_step"):
         a_rule = np.asarray(_first_epoch(rule, 4).graph.attempts)
         assert a_env.sum() > a_rule.sum() > 0, rule
 
@@ -1113,7 +1131,7 @@ def test_failure_rule_reaches_the_trainer():
 def test_failure_rules_agree_with_one_env():
     """One env: every failure rule gives the same run bitwise (each is Algorithm 1's count)."""
     one_env = _first_epoch("per_env", 1)
-    for rule in ("per_round", "per_tau_t"):
+    for rule in ("per_round", "per_tau_t", "per_step"):
         one_rule = _first_epoch(rule, 1)
         for a, b in zip(jax.tree.leaves(one_rule), jax.tree.leaves(one_env), strict=True):
             if not jax.dtypes.issubdtype(a.dtype, jax.dtypes.prng_key):
