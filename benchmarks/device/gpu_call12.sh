@@ -10,7 +10,7 @@
 # antmaze_u_1m_upe1. EVAL_EVERY (default 2) sets how often it evaluates (the evaluation never
 # changes training, so the run learns the same), BASE_SEED (default 0) which seeds it trains
 # (the run's name gets _base<BASE_SEED>), FAILURE_RULE (default per_env) how parallel envs'
-# failures add up in n^a (per_round, per_tau_t: the run's name gets _per_round, _per_tau_t),
+# failures add up in n^a (per_round, per_tau_t, per_step: the run's name gets _<rule>),
 # PRESET (default paper) the preset (released-code: the name gets _released_code),
 # INTEGRATOR (default: the ant's RK4) the integrator (Euler: the name gets _euler),
 # REFINE_CHOICE (default any) which cut node Algorithm 6 refines (on_path: _on_path),
