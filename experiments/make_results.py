@@ -188,7 +188,7 @@ def summarize(run_dir: str) -> str:
         f"### {cfg['env']} ({name})",
         "",
         f"- card: {card}, seeds: {len(meta['seeds'])} at once, "
-        f"env steps per seed: {steps:,} of the {cfg['total_env_steps']:,} budget "
+        f"env steps per seed: {steps:,} {_budget_text(cfg['total_env_steps'], steps)} "
         f"({last_epoch} epochs), wall-clock: {_wall_text(info, clock, last_epoch)} "
         + _startup_text(info),
         f"- settings (config.json): num_envs {cfg['num_envs']}, "
@@ -378,6 +378,14 @@ def refinement_order(run_dir: str, seeds: list[int]) -> dict[int, list[tuple[int
             out[seed] = [(int(b["epoch"]), pos, times) for a, b in itertools.pairwise(snaps)
                          for pos, times in plots.refined_between(a, b)]
     return out
+
+
+def _budget_text(asked: int, steps: int) -> str:
+    """How the env steps run compare with the budget asked for: the trainer runs the warm-up
+    and whole epochs, at least one, so a small `--steps` is rounded up past it."""
+    if 2 * asked < steps:
+        return f"(asked for {asked:,}, rounded up to the warm-up and whole epochs)"
+    return f"of the {asked:,} budget"
 
 
 def _final_dist_text(final):

@@ -146,3 +146,15 @@ def test_refined_nodes_are_listed_per_seed_and_counted_at_walls(tmp_path):
     # A count the snapshots do not add up to is said, not hidden.
     assert "(the snapshots show 3 of 4)" in M._refinement_order_text(str(run), [0, 1],
                                                                      {0: 4.0, 1: 0.0})[0]
+
+
+def test_run_sections_say_how_the_steps_run_compare_with_the_budget():
+    """A run to its budget (whole epochs may overshoot it a little) reads 'of the N budget'; a
+    `--steps 1` run, rounded up to the warm-up and one epoch, says so; each seed's final
+    distance to the goal is listed in seed order."""
+    assert M._budget_text(1_020_000, 1_041_600) == "of the 1,020,000 budget"
+    assert M._budget_text(1_920_000, 580_800) == "of the 1,920,000 budget"
+    assert M._budget_text(1, 196_800) == "(asked for 1, rounded up to the warm-up and whole epochs)"
+    final = [{"seed": 1, "eval/final_dist": 0.15}, {"seed": 0, "eval/final_dist": 0.4}]
+    assert M._final_dist_text(final) == "; final distance to the goal per seed: 0.40, 0.15"
+    assert M._final_dist_text([{"seed": 0}]) == ""
