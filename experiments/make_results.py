@@ -433,9 +433,9 @@ def _refined_at_walls(run_dir: str, seeds: list[int], layout) -> str:
     """How many of the nodes Algorithm 6 refined (every seed the snapshots hold) lie within
     `OPEN_SPACE_MARGIN` of a wall or of the goal box's edge, as "k of n"."""
     order = refinement_order(run_dir, seeds) if layout is not None else {}
-    pts = np.array([p for steps in order.values() for _, p, _ in steps]).reshape(-1, 2)
     if not order:
         return "-"
+    pts = np.array([p for steps in order.values() for _, p, _ in steps]).reshape(-1, 2)
     near = ~layout.free_space(pts, margin=OPEN_SPACE_MARGIN)
     return f"{int(near.sum())} of {len(pts)}"
 
