@@ -53,3 +53,28 @@ def test_physics_breakdown_stages_in_turn_are_one_forward_pass():
         np.testing.assert_allclose(getattr(got, field), getattr(want, field), rtol=1e-5,
                                    atol=1e-5, err_msg=field)
     np.testing.assert_allclose(got._impl.efc_force, want._impl.efc_force, rtol=1e-5, atol=1e-5)
+
+
+def test_end_to_end_row_with_its_shares(tmp_path):
+    """bench_train --ablate, the script behind the GPU end-to-end rows, on a tiny point-maze
+    config: the row is written before its shares, then again with them, as a time-boxed device
+    call relies on."""
+    import json
+    import pathlib
+    import subprocess
+    import sys
+
+    out = tmp_path / "rows.jsonl"
+    script = pathlib.Path(__file__).parents[1] / "benchmarks" / "bench_train.py"
+    subprocess.run([sys.executable, str(script), "--env", "point-maze-u",
+                    "--seeds", "2", "--num-envs", "2", "--episodes", "2",
+                    "--episode-length", "20", "--batch", "16", "--ablate", "--out", str(out)],
+                   check=True, capture_output=True, timeout=300)
+    plain, shared = (json.loads(line) for line in out.read_text().splitlines())
+    assert plain["env_steps_timed"] == 2 * 2 * 20  # seeds x envs x one round of episodes
+    assert "share_learner" not in plain and plain["env_steps_per_s"] > 0
+    assert shared["physics_rollout_steps"] == 20
+    assert 0 <= shared["share_learner"] <= 1 and shared["share_physics"] > 0
+    # the row's own fields are kept; the shares only add to them
+    assert {k: shared[k] for k in plain if k != "time"} == {k: v for k, v in plain.items()
+                                                         if k != "time"}
