@@ -1,6 +1,11 @@
 """The benchmarks' tools: the launch counter (benchmarks.common.count_kernels) on hand-sized
 programs, and the physics breakdown's stages (bench_physics_parts) against MJX's forward."""
 
+import json
+import pathlib
+import subprocess
+import sys
+
 import jax
 import jax.numpy as jnp
 
@@ -59,17 +64,13 @@ def test_end_to_end_row_with_its_shares(tmp_path):
     """bench_train --ablate, the script behind the GPU end-to-end rows, on a tiny point-maze
     config: the row is written before its shares, then again with them, as a time-boxed device
     call relies on."""
-    import json
-    import pathlib
-    import subprocess
-    import sys
-
     out = tmp_path / "rows.jsonl"
     script = pathlib.Path(__file__).parents[1] / "benchmarks" / "bench_train.py"
-    subprocess.run([sys.executable, str(script), "--env", "point-maze-u",
-                    "--seeds", "2", "--num-envs", "2", "--episodes", "2",
-                    "--episode-length", "20", "--batch", "16", "--ablate", "--out", str(out)],
-                   check=True, capture_output=True, timeout=300)
+    done = subprocess.run([sys.executable, str(script), "--env", "point-maze-u",
+                           "--seeds", "2", "--num-envs", "2", "--episodes", "2",
+                           "--episode-length", "20", "--batch", "16", "--ablate",
+                           "--out", str(out)], capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-3000:]
     plain, shared = (json.loads(line) for line in out.read_text().splitlines())
     assert plain["env_steps_timed"] == 2 * 2 * 20  # seeds x envs x one round of episodes
     assert "share_learner" not in plain and plain["env_steps_per_s"] > 0
