@@ -94,7 +94,8 @@ class TrainConfig:
     round's first chases, which start together and time out together: under per_env they cut
     AntMaze-U's free node (4, 0) beside the start in the first epoch of the seeds that
     failed, and per_step keeps it there (README). On the point maze at those runs' 128 envs
-    the two rules came out close over six seeds (README). Not yet run through a whole AntMaze run."""
+    the two rules came out close over six seeds (README). Not yet run through a whole
+    AntMaze run."""
     reach_radius: float | None = None
     """A waypoint is reached within this distance; None = the env's delta_r (0.5 Ant)."""
     edge_weights: str = "critic"
