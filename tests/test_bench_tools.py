@@ -1,5 +1,6 @@
 """The benchmarks' tools: the launch counter (benchmarks.common.count_kernels) on hand-sized
-programs, and the physics breakdown's stages (bench_physics_parts) against MJX's forward."""
+programs, the physics breakdown's stages (bench_physics_parts) against MJX's forward, and the
+end-to-end rows' script (bench_train --ablate) on a tiny config."""
 
 import json
 import pathlib
@@ -79,5 +80,5 @@ def test_end_to_end_row_with_its_shares(tmp_path):
     assert 0 <= shared["share_learner"] <= 1 and 0 <= shared["share_physics"] <= 1
     assert abs(shared["share_planner_and_rest"]) <= 1
     # the row's own fields are kept; the shares only add to them
-    assert {k: shared[k] for k in plain if k != "time"} == {k: v for k, v in plain.items()
-                                                         if k != "time"}
+    del plain["time"], shared["time"]
+    assert plain.items() <= shared.items()
