@@ -84,17 +84,18 @@ class TrainConfig:
     is Algorithm 1's count. 'per_env': every env's timeout counts (num_envs envs timing out
     on a node together add num_envs). 'per_round': a round of num_envs parallel episodes adds,
     per node, the most times any one env failed it in that round, so tau_n spans several
-    rounds of learning; cuts then come later, of unreachable nodes too (README: slower on the
-    point maze, and on AntMaze-U no seed of five reached 0.9). 'per_tau_t': a node's failure
-    counts only once tau_t steps have passed since its last counted one, the fastest one env
-    can fail it, so the tau_n + 1 failures that cut a node span at least tau_n x tau_t steps
-    of learning (README: slower on the point maze, and 0 of 5 AntMaze-U seeds at 0.9).
+    rounds of learning; cuts then come later, of unreachable nodes too (docs/options.md:
+    slower on the point maze, and on AntMaze-U no seed of five reached 0.9). 'per_tau_t': a
+    node's failure counts only once tau_t steps have passed since its last counted one, the
+    fastest one env can fail it, so the tau_n + 1 failures that cut a node span at least
+    tau_n x tau_t steps of learning (docs/options.md: slower on the point maze, and 0 of 5
+    AntMaze-U seeds at 0.9).
     'per_step': envs timing out on a node at the same step add 1 (one policy's one trial, as
     one env's timeout is); timeouts at other steps each count, as under per_env. Aimed at the
     round's first chases, which start together and time out together: under per_env they cut
     AntMaze-U's free node (4, 0) beside the start in the first epoch of the seeds that
-    failed, and per_step keeps it there (README). On the point maze at those runs' 128 envs
-    the two rules came out close over six seeds (README). Not yet run through a whole
+    failed, and per_step keeps it there (docs/options.md). On the point maze at those
+    runs' 128 envs the two rules came out close over six seeds. Not yet run through a whole
     AntMaze run."""
     reach_radius: float | None = None
     """A waypoint is reached within this distance; None = the env's delta_r (0.5 Ant)."""
@@ -114,8 +115,8 @@ class TrainConfig:
     nodes of the routes that asked for the refinement (Algorithm 5's v in P with v in V_u: the
     envs' current paths that needed V_u when the chunk's refinement is applied), then at
     random. Not the default: on AntMaze-U seeds 0-4 it gave 4 of 5 at 0.9 where the draw gave
-    three, but the seed that made the difference never refined (README, 'Which node is
-    refined')."""
+    three, but the seed that made the difference never refined (docs/options.md,
+    'Which node is refined')."""
     replan_after_refinement: bool = False
     """Algorithm 5 refines and searches again within one FindPath, so no env walks a path
     through V_u on the refined graph. Here FindPath's refinement requests are served at the

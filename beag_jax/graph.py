@@ -45,7 +45,7 @@ class GraphConfig:
     grid_origin: tuple[float, ...] | None = None
     """First grid coordinate per axis, each in (L - delta0, U); None = the goal box's lower
     bound L (Algorithm 4). On the ant mazes L lies on wall faces; half an interval up takes
-    the grid off them (README, "Where the refined nodes lie")."""
+    the grid off them (docs/options.md, "Where the grid starts")."""
     connectivity: str = "linf"
     """'linf': edges where ||u-v||_inf = delta (8 neighbours in 2-D, 26 in 3-D, the paper);
     'axis': only axis-aligned neighbours (4 in 2-D, 6 in 3-D, the released code)."""
@@ -365,7 +365,7 @@ def choose_refinement_node(
     them: after the interval and the refinement count, so that the choice stays breadth-first.
     Narrowing V_u to `among` first would be depth-first: the route's cut node refined, its
     new nodes in the wall cut, the next route through them refined again (the oracle on the
-    Bottleneck then never gets through: README, 'Which node is refined')."""
+    Bottleneck then never gets through: docs/options.md, 'Which node is refined')."""
     cand = gs.cut & gs.active
     big = jnp.max(jnp.where(cand, gs.interval, -jnp.inf))
     cand &= gs.interval >= big

@@ -85,7 +85,8 @@ class GoalEnv(Env, abc.ABC):
         For the MJX envs, `pipeline_state` after a reset holds the start state (qpos, qvel)
         but not what forward dynamics derives from it (body poses, contacts): the next step
         starts with that forward pass anyway, so a reset skips it, and every compiled reset
-        site (the trainer has four) saves a copy of forward dynamics (README, "Compile time").
+        site (the trainer has four) saves a copy of forward dynamics (docs/environments.md,
+        "Compile time").
         Call `mjx.forward(env.mjx_model, data)` to read those quantities at a reset.
         """
 
