@@ -11,6 +11,7 @@ written by `beag train` and brought back from the device tool by experiments/gpu
 
 from __future__ import annotations
 
+import functools
 import glob
 import itertools
 import json
@@ -337,9 +338,11 @@ OPEN_SPACE_MARGIN = 1.0
 cutting it was the agent's failure, not the maze's."""
 
 
+@functools.cache  # the per-run tables read the same seeds' snapshots more than once
 def seed_snapshots(run_dir: str, seed: int, first_seed: int) -> list[dict] | None:
     """`seed`'s graph snapshots in epoch order; None where they do not hold it (written
-    before snapshots kept every seed, they hold the run's `first_seed` only)."""
+    before snapshots kept every seed, they hold the run's `first_seed` only). Cached: the
+    callers only read them."""
     snaps = []
     for path in plots.graph_files(run_dir):
         try:
