@@ -4,11 +4,13 @@
 # side (the default) and one after the other (BEAG_COMPILE_ORDER=chained), one epoch each, no
 # compilation cache, alternating; each run's run_info.json into $OUT/startup_<order>_<i>.json.
 # Session 32's H100 compiled the epoch in 59.9 s beside the other programs and in 28.8 s alone.
+# ROUNDS (default 2) sets the rounds; no run starts after CALL_S (default 440) seconds, and
+# each gets at most 140 s.
 source benchmarks/device/gpu_setup.sh
 export BEAG_COMPILATION_CACHE=none
-for i in 1 2; do
+for i in $(seq "${ROUNDS:-2}"); do
   for order in chained side_by_side; do
-    [ $((SECONDS)) -gt 440 ] && break 2
+    [ $((SECONDS)) -gt "${CALL_S:-440}" ] && break 2
     BEAG_COMPILE_ORDER=$order timeout 140 python3 -m beag_jax.cli train --env antmaze-u \
       --seeds 5 --config.num-envs 128 --config.updates-per-env-step 0.5 \
       --config.episodes-per-epoch 128 --max-epochs 1 --no-checkpoints \
