@@ -1,0 +1,72 @@
+"""Pointers into docs/ stay valid: every `docs/NAME.md` that the code, the READMEs or the docs
+name exists, and a section named with it ("docs/options.md, 'Which node is refined'") is a
+heading or a bullet's lead-in there, so moving or renaming a section breaks here, not for a
+reader following the pointer."""
+
+import glob
+import os
+import re
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+POINTER = re.compile(r"docs/([a-z_]+\.md)`?(?:,\s*([\"'`])([^\"'`]+)\2)?")
+"""docs/NAME.md, then optionally a section: its title's start in quotes, or a field of it in
+backticks (`failure_rule`)."""
+
+
+def _sources() -> list[str]:
+    pats = ["beag_jax/*.py", "envs/*.py", "experiments/*.py", "benchmarks/*.py", "*.md",
+            "benchmarks/*.md", "experiments/*.md", "docs/*.md"]
+    return sorted({p for pat in pats for p in glob.glob(os.path.join(ROOT, pat))})
+
+
+def _sections(path: str) -> list[str]:
+    """Headings' text and bullets' lead-ins ('- Compile time: ...' gives 'Compile time')."""
+    out = []
+    for line in open(path).read().splitlines():
+        if line.startswith("#"):
+            out.append(line.lstrip("#").strip())
+        elif line.startswith("- ") and ":" in line:
+            out.append(line[2:].split(":", 1)[0])
+    return out
+
+
+def _has(sections: list[str], quote: str, name: str) -> bool:
+    if quote == "`":
+        return any(f"`{name}`" in s for s in sections)
+    return any(s.startswith(name) for s in sections)
+
+
+def pointers() -> list[tuple[str, str, tuple[str, str] | None]]:
+    found = []
+    for src in _sources():
+        text = " ".join(open(src).read().split())  # a pointer may wrap across lines
+        text = text.replace('"""', "")  # a docstring's closing quotes are not a section name
+        found += [(os.path.relpath(src, ROOT), m[1], m[3] and (m[2], m[3]))
+                  for m in POINTER.finditer(text)]
+    return found
+
+
+def test_docs_pointers_name_existing_files_and_sections():
+    found = pointers()
+    assert len(found) >= 10, found  # the scan itself works: the code points into docs/
+    bad = []
+    for src, name, section in found:
+        path = os.path.join(ROOT, "docs", name)
+        if not os.path.exists(path):
+            bad.append(f"{src}: docs/{name} does not exist")
+        elif section and not _has(_sections(path), *section):
+            bad.append(f"{src}: docs/{name} has no section {section[1]!r}")
+    assert not bad, "\n".join(bad)
+
+
+def test_a_missing_section_is_caught(tmp_path):
+    doc = tmp_path / "d.md"
+    doc.write_text("# Title\n\n## Where the grid starts: `x`\n\n- Compile time: rolled\n")
+    sections = _sections(str(doc))
+    assert _has(sections, '"', "Where the grid starts") and _has(sections, "'", "Compile time")
+    assert _has(sections, "`", "x") and not _has(sections, "`", "y")
+    assert not _has(sections, '"', "Where the refined nodes lie")
+    m = POINTER.search("see (docs/options.md, 'Which node is refined') there")
+    assert (m[1], m[2], m[3]) == ("options.md", "'", "Which node is refined")
+    m = POINTER.search('`docs/planner_and_loop.md`, "Start-up". More')
+    assert (m[1], m[3]) == ("planner_and_loop.md", "Start-up")
