@@ -39,8 +39,10 @@ STATUS_NEEDS_CUT = 2
 @dataclasses.dataclass(frozen=True)
 class PlannerConfig:
     max_path_len: int = 64
-    """Waypoint slots; a longer path keeps its first `max_path_len` nodes (the agent replans
-    when it runs out)."""
+    """Waypoint slots, at least 2; a longer path keeps its first `max_path_len` nodes (the
+    agent replans when it runs out). The new path usually starts at the node just reached
+    (phi(s) attaches to it at distance about 0), reached again at once, so a single slot
+    would never move on."""
     attach_rule: str = "interval"
     """'interval': phi(s) links to nodes v with ||phi(s) - v||_inf <= delta_v, g from nodes
     v with ||v - g||_inf <= delta_v (Definition 5.3's ||g0 - g1||_inf <= delta), weights from
@@ -92,8 +94,11 @@ class PlannerConfig:
     def validate(self) -> None:
         if self.attach_rule not in ATTACH_RULES:
             raise ValueError(f"planner.attach_rule={self.attach_rule!r}; allowed: {ATTACH_RULES}")
-        if self.max_path_len < 1:
-            raise ValueError(f"planner.max_path_len={self.max_path_len}; must be >= 1")
+        if self.max_path_len < 2:
+            raise ValueError(
+                f"planner.max_path_len={self.max_path_len}; must be >= 2 (a path replanned "
+                "from the node just reached starts at that node)"
+            )
         if not 0 < self.removed_penalty < self.cut_penalty:
             raise ValueError(
                 "planner penalties must satisfy 0 < removed_penalty < cut_penalty; got "

@@ -167,7 +167,8 @@ def test_on_path_refinement_refines_the_cut_node_the_route_needs(grid):
     ({"attach_rule": "nearest"}, "attach_rule"), ({"removed_penalty": 1e8}, "removed_penalty"),
     ({"attach_radius": 0.0}, "attach_radius=0.0"), ({"attach_weight": -1.0}, "attach_weight=-1"),
     ({"direct_radius": -1.0}, "direct_radius=-1.0"),
-    ({"attach_candidates": 0}, "attach_candidates=0"), ({"flat_penalty": 0.0}, "flat_penalty=0")])
+    ({"attach_candidates": 0}, "attach_candidates=0"), ({"flat_penalty": 0.0}, "flat_penalty=0"),
+    ({"max_path_len": 1}, "max_path_len=1; must be >= 2")])
 def test_bad_planner_config(kw, match):
     with pytest.raises(ValueError, match=match):
         P.make_find_path(P.PlannerConfig(**kw), G.euclidean_distance)
