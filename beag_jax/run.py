@@ -203,6 +203,8 @@ def train_run(
     seed_list = list(range(seeds)) if isinstance(seeds, int) else list(seeds)
     if resume:
         check_distance_fn(run_dir, make_distance_fn, "resume")
+    else:
+        refuse_existing_run(run_dir)
     if not seed_list:
         raise ValueError(f"seeds={seeds}; must be >= 1")
     hparams = _check_hparams(cfg, hparams or {}, len(seed_list))
@@ -234,6 +236,8 @@ def train_run(
                              f"processes; relaunch it with that many (got {nproc})")
     # refuse a bad config in every process first
     trainer = make_train(cfg, make_env(cfg), make_distance_fn)
+    # every process has looked at run_dir (refuse_existing_run) before process 0 writes there
+    distributed.barrier("run dir checked")
     if pid == 0 and not resume:
         os.makedirs(run_dir, exist_ok=True)
         _write_meta(run_dir, cfg, seed_list, base_seed, trainer, hparams, make_distance_fn)
@@ -393,6 +397,21 @@ def _check_hparams(cfg: TrainConfig, hparams: dict[str, list], rows: int) -> dic
     for combo in {tuple((f, v[i]) for f, v in hparams.items()) for i in range(rows)}:
         dataclasses.replace(cfg, **dict(combo)).validate(env)
     return {f: list(v) for f, v in hparams.items()}
+
+
+RUN_FILES = ("config.json", "metrics.jsonl", "checkpoints")
+
+
+def refuse_existing_run(run_dir: str) -> None:
+    """A fresh run never trains into a directory that holds one: its config and metrics
+    would be overwritten while its checkpoints, newer than the new run's, are kept (orbax
+    skips saving an older step), so a later --resume would restore the old run."""
+    found = [f for f in RUN_FILES if os.path.exists(os.path.join(run_dir, f))]
+    if found:
+        raise ValueError(
+            f"out={run_dir!r} already holds a run ({', '.join(found)}): continue it with "
+            f"`beag train --resume {run_dir}`, or pick another --out, or remove it first"
+        )
 
 
 def _write_meta(run_dir, cfg, seed_list, base_seed, trainer, hparams,

@@ -1246,6 +1246,30 @@ def test_resuming_a_run_without_checkpoints_is_refused_before_compiling(tmp_path
         train_run(tiny(), run_dir, seeds=[0], progress=False, resume=True)
 
 
+def test_a_fresh_run_into_a_run_directory_is_refused_and_leaves_it_alone(tmp_path, monkeypatch):
+    """Before this was refused, a second `beag train --out DIR` overwrote DIR's config and
+    metrics, kept its newer checkpoints (orbax skips an older step), and --resume then
+    restored the first run under the second's config."""
+    from beag_jax import run as run_mod
+
+    run_dir = tmp_path / "run"
+    run_mod.refuse_existing_run(str(run_dir))  # not there yet
+    run_dir.mkdir()
+    (run_dir / "notes.txt").write_text("mine")
+    run_mod.refuse_existing_run(str(run_dir))  # a directory without a run is fine
+    train_run(tiny(), str(run_dir), seeds=[0], progress=False, max_epochs=1)
+    before = {p.name: p.read_bytes() for p in run_dir.iterdir() if p.is_file()}
+
+    def no_compiling(lowered):
+        raise AssertionError("compiled before the existing run was said")
+
+    monkeypatch.setattr(run_mod, "Compiling", no_compiling)
+    with pytest.raises(ValueError, match=r"already holds a run \(config.json, metrics.jsonl, "
+                                         r"checkpoints\).*--resume"):
+        train_run(tiny(tau_n=1), str(run_dir), seeds=[0], progress=False)
+    assert {p.name: p.read_bytes() for p in run_dir.iterdir() if p.is_file()} == before
+
+
 def test_compiling_in_background_returns_the_program_or_its_error():
     from beag_jax.run import Compiling
 
