@@ -40,9 +40,9 @@ STATUS_NEEDS_CUT = 2
 class PlannerConfig:
     max_path_len: int = 64
     """Waypoint slots, at least 2; a longer path keeps its first `max_path_len` nodes (the
-    agent replans when it runs out). The new path usually starts at the node just reached
-    (phi(s) attaches to it at distance about 0), reached again at once, so a single slot
-    would never move on."""
+    agent replans when it runs out). The new path usually starts at the node just reached,
+    where phi(s) attaches at a distance of about 0, and is reached again at once, so a single
+    slot would never move on."""
     attach_rule: str = "interval"
     """'interval': phi(s) links to nodes v with ||phi(s) - v||_inf <= delta_v, g from nodes
     v with ||v - g||_inf <= delta_v (Definition 5.3's ||g0 - g1||_inf <= delta), weights from
