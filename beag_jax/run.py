@@ -204,7 +204,7 @@ def train_run(
     if resume:
         check_distance_fn(run_dir, make_distance_fn, "resume")
     else:
-        refuse_existing_run(run_dir)
+        claim_run_dir(run_dir)
     if not seed_list:
         raise ValueError(f"seeds={seeds}; must be >= 1")
     hparams = _check_hparams(cfg, hparams or {}, len(seed_list))
@@ -236,7 +236,7 @@ def train_run(
                              f"processes; relaunch it with that many (got {nproc})")
     # refuse a bad config in every process first
     trainer = make_train(cfg, make_env(cfg), make_distance_fn)
-    # every process has looked at run_dir (refuse_existing_run) before process 0 writes there
+    # every process has looked at run_dir (claim_run_dir) before process 0 writes there
     distributed.barrier("run dir checked")
     if pid == 0 and not resume:
         os.makedirs(run_dir, exist_ok=True)
@@ -402,16 +402,23 @@ def _check_hparams(cfg: TrainConfig, hparams: dict[str, list], rows: int) -> dic
 RUN_FILES = ("config.json", "metrics.jsonl", "checkpoints")
 
 
-def refuse_existing_run(run_dir: str) -> None:
-    """A fresh run never trains into a directory that holds one: its config and metrics
-    would be overwritten while its checkpoints, newer than the new run's, are kept (orbax
-    skips saving an older step), so a later --resume would restore the old run."""
+def claim_run_dir(run_dir: str) -> None:
+    """Creates `run_dir` for a fresh run, refusing (ValueError, before anything is traced) a
+    path that cannot be a writable directory, or one that holds a run: that run's config and
+    metrics would be overwritten while its checkpoints, newer than the new run's, were kept
+    (orbax skips saving an older step), so a later --resume would restore the old run."""
     found = [f for f in RUN_FILES if os.path.exists(os.path.join(run_dir, f))]
     if found:
         raise ValueError(
             f"out={run_dir!r} already holds a run ({', '.join(found)}): continue it with "
             f"`beag train --resume {run_dir}`, or pick another --out, or remove it first"
         )
+    try:
+        os.makedirs(run_dir, exist_ok=True)
+    except OSError as e:
+        raise ValueError(f"out={run_dir!r}: cannot be made a directory ({e.strerror})") from None
+    if not os.access(run_dir, os.W_OK | os.X_OK):
+        raise ValueError(f"out={run_dir!r}: not writable")
 
 
 def _write_meta(run_dir, cfg, seed_list, base_seed, trainer, hparams,

@@ -1253,10 +1253,13 @@ def test_a_fresh_run_into_a_run_directory_is_refused_and_leaves_it_alone(tmp_pat
     from beag_jax import run as run_mod
 
     run_dir = tmp_path / "run"
-    run_mod.refuse_existing_run(str(run_dir))  # not there yet
-    run_dir.mkdir()
+    run_mod.claim_run_dir(str(run_dir))  # made
     (run_dir / "notes.txt").write_text("mine")
-    run_mod.refuse_existing_run(str(run_dir))  # a directory without a run is fine
+    run_mod.claim_run_dir(str(run_dir))  # a directory without a run is fine
+    with pytest.raises(ValueError, match="notes.txt'?: cannot be made a directory"):
+        run_mod.claim_run_dir(str(run_dir / "notes.txt"))
+    with pytest.raises(ValueError, match="cannot be made a directory"):
+        run_mod.claim_run_dir(str(run_dir / "notes.txt" / "below"))
     train_run(tiny(), str(run_dir), seeds=[0], progress=False, max_epochs=1)
     before = {p.name: p.read_bytes() for p in run_dir.iterdir() if p.is_file()}
 
