@@ -402,17 +402,22 @@ def _check_hparams(cfg: TrainConfig, hparams: dict[str, list], rows: int) -> dic
 RUN_FILES = ("config.json", "metrics.jsonl", "checkpoints")
 
 
-def claim_run_dir(run_dir: str) -> None:
-    """Creates `run_dir` for a fresh run, refusing (ValueError, before anything is traced) a
-    path that cannot be a writable directory, or one that holds a run: that run's config and
-    metrics would be overwritten while its checkpoints, newer than the new run's, were kept
-    (orbax skips saving an older step), so a later --resume would restore the old run."""
+def refuse_existing_run(run_dir: str) -> None:
+    """ValueError if `run_dir` holds a run: a fresh run there would overwrite its config and
+    metrics but keep its checkpoints, newer than the new run's (orbax skips saving an older
+    step), so a later --resume would restore the old run."""
     found = [f for f in RUN_FILES if os.path.exists(os.path.join(run_dir, f))]
     if found:
         raise ValueError(
             f"out={run_dir!r} already holds a run ({', '.join(found)}): continue it with "
             f"`beag train --resume {run_dir}`, or pick another --out, or remove it first"
         )
+
+
+def claim_run_dir(run_dir: str) -> None:
+    """Creates `run_dir` for a fresh run, refusing (ValueError, before anything is traced) a
+    path that holds a run (`refuse_existing_run`) or cannot be a writable directory."""
+    refuse_existing_run(run_dir)
     try:
         os.makedirs(run_dir, exist_ok=True)
     except OSError as e:

@@ -114,12 +114,13 @@ def run_sweep(cfg: TrainConfig, out: str, grid: dict[str, list[str]], seeds: lis
     """Train every combination of `grid` x `seeds` under `out`; returns summary.csv's path, or
     None when a stop from outside (`stop_requested`, see `train_run`) ended a run early: that
     run is checkpointed and the runs after it are not started."""
-    from beag_jax.run import train_run
+    from beag_jax.run import claim_run_dir, refuse_existing_run, train_run
 
     runs = plan(cfg, grid, seeds)
-    for _, run_cfg, _, _, _ in runs:  # refuse any bad combination before training any
+    claim_run_dir(out)
+    for name, run_cfg, _, _, _ in runs:  # refuse any bad combination before training any
         run_cfg.validate(_env(run_cfg))
-    os.makedirs(out, exist_ok=True)
+        refuse_existing_run(os.path.join(out, name))
     with open(os.path.join(out, "sweep_grid.json"), "w") as f:
         json.dump({"grid": grid, "seeds": seeds, "traced": [k for k in grid if k in
                                                             TRACED_FIELDS]}, f, indent=2)
