@@ -266,15 +266,16 @@ def _sweep(argv):
 
     args, resume = _prelude(argv, SweepArgs, "beag sweep")
     if resume:
-        raise SystemExit("beag sweep: resume each run with `beag train --resume OUT/NAME`")
+        raise SystemExit("beag sweep: run the same `beag sweep` again (same grid, seeds and "
+                         "--out): it resumes the run it stopped in and starts the rest")
     path, stop = _run_stoppable(
         lambda stop_requested: run_sweep(args.config, args.out, parse_grid(list(args.grid)),
                                          list(range(args.seeds)), progress=True,
                                          stop_requested=stop_requested, **_run_kw(args)),
         "the run's first epoch")
     if path is None:
-        print(f"sweep stopped before its end; resume the stopped run with `beag train --resume "
-              f"{args.out}/NAME` (the runs not started have no directory)")
+        print("sweep stopped before its end; the same `beag sweep` command again resumes the "
+              "stopped run, starts the rest and writes the summary")
         if stop.hard:
             stop.exit_now()
         raise SystemExit(130)

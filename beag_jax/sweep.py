@@ -113,30 +113,65 @@ def run_sweep(cfg: TrainConfig, out: str, grid: dict[str, list[str]], seeds: lis
               **train_kw) -> str:
     """Train every combination of `grid` x `seeds` under `out`; returns summary.csv's path, or
     None when a stop from outside (`stop_requested`, see `train_run`) ended a run early: that
-    run is checkpointed and the runs after it are not started."""
-    from beag_jax.run import claim_run_dir, refuse_existing_run, train_run
+    run is checkpointed and the runs after it are not started. Called again with the same
+    arguments, it goes on from there (`sweep_run_state`)."""
+    from beag_jax.run import claim_run_dir, train_run
 
     runs = plan(cfg, grid, seeds)
     claim_run_dir(out)
-    for name, run_cfg, _, _, _ in runs:  # refuse any bad combination before training any
+    # refuse any bad combination, or a run directory of another run, before training any
+    where = {}
+    for name, run_cfg, row_seeds, hparams, _ in runs:
         run_cfg.validate(_env(run_cfg))
-        refuse_existing_run(os.path.join(out, name))
+        where[name] = sweep_run_state(os.path.join(out, name), run_cfg, row_seeds, hparams,
+                                      train_kw.get("base_seed", 0))
     with open(os.path.join(out, "sweep_grid.json"), "w") as f:
         json.dump({"grid": grid, "seeds": seeds, "traced": [k for k in grid if k in
                                                             TRACED_FIELDS]}, f, indent=2)
     summary = []
     for name, run_cfg, row_seeds, hparams, fixed in runs:
-        res = train_run(run_cfg, os.path.join(out, name), row_seeds, hparams=hparams,
-                        **train_kw)
-        if res.interrupted:
-            return None
-        summary += summarise_run(res.run_dir, fixed, list(hparams))
+        run_dir = os.path.join(out, name)
+        if where[name] != "finished":
+            res = train_run(run_cfg, run_dir, row_seeds, hparams=hparams,
+                            resume=where[name] == "stopped", **train_kw)
+            if res.interrupted:
+                return None
+        summary += summarise_run(run_dir, fixed, list(hparams))
     path = os.path.join(out, "summary.csv")
     with open(path, "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=list(summary[0]))
         w.writeheader()
         w.writerows(summary)
     return path
+
+
+def sweep_run_state(run_dir: str, cfg: TrainConfig, seeds: list[int], hparams: dict,
+                    base_seed: int) -> str:
+    """Where a sweep's run stands, so that the same `beag sweep` again goes on where it
+    stopped: "new" (no run in `run_dir`), "stopped" (this very run, stopped before its last
+    epoch: resumed) or "finished" (its rows reach the last epoch: read, not trained again).
+    A run there of another config, seeds, traced values or base seed is refused."""
+    from beag_jax.run import RUN_FILES, config_to_dict
+
+    if not any(os.path.exists(os.path.join(run_dir, f)) for f in RUN_FILES):
+        return "new"
+    try:
+        with open(os.path.join(run_dir, "config.json")) as f:
+            meta = json.load(f)
+    except (OSError, ValueError):
+        meta = None
+    want = {"config": config_to_dict(cfg), "seeds": seeds, "hparams": hparams,
+            "base_seed": base_seed}
+    want = json.loads(json.dumps(want))  # tuples as config.json has them, lists
+    differs = [k for k in want if meta is None or meta.get(k) != want[k]]
+    if differs:
+        raise ValueError(
+            f"{run_dir!r} holds a run, but not this sweep's ({', '.join(differs)} differ"
+            f"{'' if meta is not None else ': no readable config.json'}): give the sweep "
+            "another --out, or remove that directory"
+        )
+    done = max((r["epoch"] for r in read_rows(run_dir)), default=0)
+    return "finished" if done >= meta["num_epochs"] else "stopped"
 
 
 def _env(cfg):

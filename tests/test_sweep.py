@@ -129,6 +129,35 @@ def test_a_stop_request_checkpoints_the_running_run_and_starts_no_other(tmp_path
     assert not (tmp_path / "summary.csv").exists()
 
 
+def test_the_same_sweep_again_goes_on_where_it_stopped(tmp_path, monkeypatch):
+    """Run again after a stop, a sweep resumes the run it stopped in and starts the rest; run
+    again once finished, it trains nothing and writes the same summary; a run directory of
+    another config is refused before anything trains."""
+    grid, out = parse_grid(["batch_size=16,32"]), str(tmp_path)
+    assert sweep.run_sweep(tiny(), out, grid, [0], progress=False,
+                           stop_requested=lambda: "test stop") is None
+    path = sweep.run_sweep(tiny(), out, grid, [0], progress=False)
+    for name in ("batch_size=16", "batch_size=32"):
+        rows = [json.loads(line) for line in open(tmp_path / name / "metrics.jsonl")]
+        last = json.load(open(tmp_path / name / "config.json"))["num_epochs"]
+        assert [r["epoch"] for r in rows] == list(range(1, last + 1)), name
+    assert read_run_info(str(tmp_path / "batch_size=16"))["resumed"]
+    assert not read_run_info(str(tmp_path / "batch_size=32"))["resumed"]
+    summary = open(path).read()
+
+    def no_training(*a, **kw):
+        raise AssertionError("a finished run was trained again")
+
+    monkeypatch.setattr("beag_jax.run.train_run", no_training)
+    assert open(sweep.run_sweep(tiny(), out, grid, [0], progress=False)).read() == summary
+    with pytest.raises(ValueError, match=r"batch_size=16' holds a run, but not this sweep's "
+                                         r"\(config differ"):
+        sweep.run_sweep(tiny(tau_t=14), out, grid, [0], progress=False)
+    with pytest.raises(ValueError, match=r"\(seeds, hparams differ"):
+        sweep.run_sweep(tiny(), out, parse_grid(["batch_size=16", "tau_n=1,2"]), [0, 1],
+                        progress=False)
+
+
 def test_the_epoch_clock_comes_from_the_rows_and_survives_a_resume(tmp_path):
     """Time to threshold of a resumed run: from the rows' time/wall_s (the slowest process of
     an epoch counts), not from run_info, whose clock restarted with the last process."""
