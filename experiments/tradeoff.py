@@ -19,6 +19,7 @@ import argparse
 import csv
 import json
 import os
+import shutil
 import sys
 
 import numpy as np
@@ -80,6 +81,7 @@ def run(a) -> None:
     summary = []
     for fixed, combo, run_dir in runs:
         if not os.path.exists(os.path.join(run_dir, "run_info.json")):  # else: finished, kept
+            shutil.rmtree(run_dir, ignore_errors=True)  # a killed run's part (no checkpoints)
             train_run(combo, run_dir, list(range(a.seeds)), time_budget_s=a.time_budget_s,
                       save_checkpoints=False, progress=False)
         summary += summarise_run(run_dir, fixed)

@@ -11,6 +11,7 @@ export BEAG_COMPILATION_CACHE=none
 for i in $(seq "${ROUNDS:-2}"); do
   for order in chained side_by_side; do
     [ $((SECONDS)) -gt "${CALL_S:-440}" ] && break 2
+    rm -rf runs/startup_${order}_$i  # from an earlier call on this warm machine
     BEAG_COMPILE_ORDER=$order timeout 140 python3 -m beag_jax.cli train --env antmaze-u \
       --seeds 5 --config.num-envs 128 --config.updates-per-env-step 0.5 \
       --config.episodes-per-epoch 128 --max-epochs 1 --no-checkpoints \
