@@ -1,7 +1,8 @@
 """Orbax checkpoints of the whole (seed-batched) TrainState, plus the config as JSON.
 
 Orbax writes each step into a temporary folder and renames it when complete, so a process
-killed mid-save leaves the previous checkpoint as the latest usable one (tests/test_run.py).
+killed mid-save leaves the previous checkpoint as the latest usable one (tests/test_train.py,
+`test_killed_checkpoint_write_leaves_the_last_good_one`).
 PRNG keys are stored as raw key data and re-wrapped on restore.
 """
 

@@ -1,7 +1,7 @@
 """Pointers into docs/ stay valid: every `docs/NAME.md` that the code, the READMEs or the docs
 name exists, and a section named with it ("docs/options.md, 'Which node is refined'") is a
 heading or a bullet's lead-in there, so moving or renaming a section breaks here, not for a
-reader following the pointer."""
+reader following the pointer. So does every project file they name (`tests/test_train.py`)."""
 
 import glob
 import os
@@ -57,6 +57,20 @@ def test_docs_pointers_name_existing_files_and_sections():
         elif section and not _has(_sections(path), *section):
             bad.append(f"{src}: docs/{name} has no section {section[1]!r}")
     assert not bad, "\n".join(bad)
+
+
+PROJECT_FILE = re.compile(r"\b((?:beag_jax|envs|experiments|benchmarks|tests|docs)/"
+                          r"[A-Za-z0-9_/]+\.(?:py|sh|md))\b")
+
+
+def test_named_project_files_exist():
+    named = {(os.path.relpath(src, ROOT), m[1]) for src in _sources() + glob.glob(
+        os.path.join(ROOT, "benchmarks/device/*.sh")) + glob.glob(
+        os.path.join(ROOT, "experiments/*.sh")) for m in PROJECT_FILE.finditer(open(src).read())}
+    assert len(named) >= 50, named  # the scan itself works
+    missing = sorted(f"{src}: {path}" for src, path in named
+                     if not os.path.exists(os.path.join(ROOT, path)))
+    assert not missing, "\n".join(missing)
 
 
 def test_a_missing_section_is_caught(tmp_path):
