@@ -204,7 +204,7 @@ def train_run(
     if resume:
         check_distance_fn(run_dir, make_distance_fn, "resume")
     else:
-        claim_run_dir(run_dir)
+        check_run_dir(run_dir)
     if not seed_list:
         raise ValueError(f"seeds={seeds}; must be >= 1")
     hparams = _check_hparams(cfg, hparams or {}, len(seed_list))
@@ -236,7 +236,7 @@ def train_run(
                              f"processes; relaunch it with that many (got {nproc})")
     # refuse a bad config in every process first
     trainer = make_train(cfg, make_env(cfg), make_distance_fn)
-    # every process has looked at run_dir (claim_run_dir) before process 0 writes there
+    # every process has looked at run_dir (check_run_dir) before process 0 writes there
     distributed.barrier("run dir checked")
     if pid == 0 and not resume:
         os.makedirs(run_dir, exist_ok=True)
@@ -414,16 +414,17 @@ def refuse_existing_run(run_dir: str) -> None:
         )
 
 
-def claim_run_dir(run_dir: str) -> None:
-    """Creates `run_dir` for a fresh run, refusing (ValueError, before anything is traced) a
-    path that holds a run (`refuse_existing_run`) or cannot be a writable directory."""
+def check_run_dir(run_dir: str) -> None:
+    """ValueError, before anything is written or traced, if `run_dir` holds a run
+    (`refuse_existing_run`) or could not be made a writable directory."""
     refuse_existing_run(run_dir)
-    try:
-        os.makedirs(run_dir, exist_ok=True)
-    except OSError as e:
-        raise ValueError(f"out={run_dir!r}: cannot be made a directory ({e.strerror})") from None
-    if not os.access(run_dir, os.W_OK | os.X_OK):
-        raise ValueError(f"out={run_dir!r}: not writable")
+    there = os.path.abspath(run_dir)
+    while not os.path.exists(there):  # the part of the path that exists decides
+        there = os.path.dirname(there)
+    if not os.path.isdir(there):
+        raise ValueError(f"out={run_dir!r}: cannot be a directory ({there!r} is a file)")
+    if not os.access(there, os.W_OK | os.X_OK):
+        raise ValueError(f"out={run_dir!r}: cannot be written ({there!r} is not writable)")
 
 
 def _write_meta(run_dir, cfg, seed_list, base_seed, trainer, hparams,

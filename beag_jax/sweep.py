@@ -115,16 +115,17 @@ def run_sweep(cfg: TrainConfig, out: str, grid: dict[str, list[str]], seeds: lis
     None when a stop from outside (`stop_requested`, see `train_run`) ended a run early: that
     run is checkpointed and the runs after it are not started. Called again with the same
     arguments, it goes on from there (`sweep_run_state`)."""
-    from beag_jax.run import claim_run_dir, train_run
+    from beag_jax.run import check_run_dir, train_run
 
     runs = plan(cfg, grid, seeds)
-    claim_run_dir(out)
+    check_run_dir(out)
     # refuse any bad combination, or a run directory of another run, before training any
     where = {}
     for name, run_cfg, row_seeds, hparams, _ in runs:
         run_cfg.validate(_env(run_cfg))
         where[name] = sweep_run_state(os.path.join(out, name), run_cfg, row_seeds, hparams,
                                       train_kw.get("base_seed", 0))
+    os.makedirs(out, exist_ok=True)
     with open(os.path.join(out, "sweep_grid.json"), "w") as f:
         json.dump({"grid": grid, "seeds": seeds, "traced": [k for k in grid if k in
                                                             TRACED_FIELDS]}, f, indent=2)

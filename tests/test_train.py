@@ -1253,13 +1253,14 @@ def test_a_fresh_run_into_a_run_directory_is_refused_and_leaves_it_alone(tmp_pat
     from beag_jax import run as run_mod
 
     run_dir = tmp_path / "run"
-    run_mod.claim_run_dir(str(run_dir))  # made
+    run_mod.check_run_dir(str(run_dir / "below"))  # not there yet: made when training starts
+    run_dir.mkdir()
     (run_dir / "notes.txt").write_text("mine")
-    run_mod.claim_run_dir(str(run_dir))  # a directory without a run is fine
-    with pytest.raises(ValueError, match="notes.txt'?: cannot be made a directory"):
-        run_mod.claim_run_dir(str(run_dir / "notes.txt"))
-    with pytest.raises(ValueError, match="cannot be made a directory"):
-        run_mod.claim_run_dir(str(run_dir / "notes.txt" / "below"))
+    run_mod.check_run_dir(str(run_dir))  # a directory without a run is fine
+    for path in (run_dir / "notes.txt", run_dir / "notes.txt" / "below"):
+        with pytest.raises(ValueError, match="notes.txt' is a file"):
+            run_mod.check_run_dir(str(path))
+    assert not (run_dir / "below").exists()
     train_run(tiny(), str(run_dir), seeds=[0], progress=False, max_epochs=1)
     before = {p.name: p.read_bytes() for p in run_dir.iterdir() if p.is_file()}
 
