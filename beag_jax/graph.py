@@ -98,6 +98,11 @@ class GraphConfig:
             raise ValueError(
                 f"graph.num_random_nodes={self.num_random_nodes}; layout='random' needs >= 1"
             )
+        if self.layout == "grid" and self.num_random_nodes != 0:  # else silently a grid
+            raise ValueError(
+                f"graph.num_random_nodes={self.num_random_nodes}; must be 0 with layout='grid' "
+                "(only layout='random' places random nodes)"
+            )
         n0 = self.initial_num_nodes(goal_low, goal_high)
         if n0 > self.max_nodes:
             raise ValueError(

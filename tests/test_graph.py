@@ -88,6 +88,9 @@ def test_grid_origin_moves_the_u_mazes_grid_off_its_wall_faces(origin, near_wall
         ({"grid_origin": (-8.0, 0.0)}, r"grid_origin=\(-8.0, 0.0\)"),
         ({"refine_bounds_margin": -1.0}, "refine_bounds_margin=-1.0"),
         ({"random_edge_radius": 0.0}, "random_edge_radius=0.0"),
+        ({"num_random_nodes": 800}, "num_random_nodes=800; must be 0 with layout='grid'"),
+        ({"num_random_nodes": -1}, "num_random_nodes=-1; must be 0"),
+        ({"layout": "random"}, "num_random_nodes=0; layout='random' needs >= 1"),
     ],
 )
 def test_bad_config_is_refused_with_the_field_name(kw, match):
