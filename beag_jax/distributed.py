@@ -62,8 +62,16 @@ def _as_int(name: str, value: str) -> int:
 def initialize(coordinator_address: str | None = None, num_processes: int | None = None,
                process_id: int | None = None, heartbeat_timeout_s: int = 100) -> None:
     """Join the distributed runtime (before any other JAX call of this process)."""
-    jax.distributed.initialize(**resolve(coordinator_address, num_processes, process_id),
-                               heartbeat_timeout_seconds=heartbeat_timeout_s)
+    where = resolve(coordinator_address, num_processes, process_id)
+    try:
+        jax.distributed.initialize(**where, heartbeat_timeout_seconds=heartbeat_timeout_s)
+    except ValueError as e:  # JAX found no cluster to fill in what was not given
+        missing = [k for k, v in where.items() if v is None]
+        raise ValueError(
+            f"{e} ({', '.join(missing)} not given and no SLURM or Open MPI cluster found: pass "
+            "--coordinator-address HOST:PORT --num-processes N --process-id I, or set "
+            "JAX_COORDINATOR_ADDRESS, BEAG_NUM_PROCESSES and BEAG_PROCESS_ID)"
+        ) from None
 
 
 def process_seeds(seeds: list[int], process_id: int, num_processes: int) -> list[int]:

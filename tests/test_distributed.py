@@ -152,9 +152,12 @@ def test_cli_refuses_bad_launch_flags_before_starting():
     for flags, match in ((["--num-processes", "2", "--process-id", "5",
                            "--coordinator-address", "localhost:1"], "process_id=5"),
                          (["--num-processes", "2", "--process-id", "0",
-                           "--coordinator-address", "nohost"], "HOST:PORT")):
+                           "--coordinator-address", "nohost"], "HOST:PORT"),
+                         (["--distributed"], "pass --coordinator-address HOST:PORT")):
+        env = {k: v for k, v in os.environ.items() if not k.startswith(("SLURM", "OMPI",
+                                                                         "JAX_COORD", "BEAG_"))}
         res = subprocess.run([sys.executable, "-m", "beag_jax.cli", "train", *flags],
-                             capture_output=True, text=True, timeout=120, cwd=ROOT)
+                             capture_output=True, text=True, timeout=120, cwd=ROOT, env=env)
         assert res.returncode != 0 and match in res.stderr + res.stdout, res.stderr[-1000:]
 
 
