@@ -335,9 +335,17 @@ def _plot(argv):
                    help="also draw this seed's graph and subgoal attempts, into "
                    "graph_seed<S>.png and attempts_seed<S>.png (graph.png and attempts.png "
                    "draw the run's first seed)")
-    a = p.parse_args(argv)
+    a = p.parse_intermixed_args(argv)  # run dirs may come after --compare OUT.png
     for d in a.run_dirs:
         _check_run_dir(p, d)
+    if a.compare is not None:  # said before any run is read, not after the drawing
+        from matplotlib.figure import Figure
+
+        formats = Figure().canvas.get_supported_filetypes()
+        ext = os.path.splitext(a.compare)[1].lstrip(".").lower()
+        if ext not in formats:
+            p.error(f"--compare {a.compare!r}: name an image file, one of "
+                    f"{', '.join('.' + f for f in sorted(formats))}")
     if a.compare is None and (a.x != "env_steps" or a.key != "eval/success"):
         p.error("--x and --key go with --compare")
     if a.seed is not None:

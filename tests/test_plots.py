@@ -69,7 +69,7 @@ def test_a_learning_curve_is_the_evaluated_epochs_rows(runs):
 def test_beag_plot_compare_draws_every_run_or_refuses(runs, tmp_path, capsys):
     a, b = runs
     out = tmp_path / "cmp.png"
-    cli.main(["plot", a, b, "--compare", str(out)])
+    cli.main(["plot", a, "--compare", str(out), b])  # run dirs on either side of --compare
     assert capsys.readouterr().out.strip() == str(out)
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     # Refused before anything is drawn, naming what is wrong.
@@ -77,11 +77,12 @@ def test_beag_plot_compare_draws_every_run_or_refuses(runs, tmp_path, capsys):
                         "no wall-clock"),
                        ([a, "--x", "wall_s"], "--x and --key go with --compare"),
                        ([a, str(tmp_path), "--compare", "c.png"], "no config.json there"),
-                       ([a, "--compare", "c.png", "--x", "clock"], "invalid choice: 'clock'")):
+                       ([a, "--compare", "c.png", "--x", "clock"], "invalid choice: 'clock'"),
+                       ([a, "--compare", str(tmp_path / "w.txt")], "name an image file")):
         with pytest.raises(SystemExit):
             cli.main(["plot", *argv])
         assert says in capsys.readouterr().err, argv
-    assert not (tmp_path / "w.png").exists()
+    assert not (tmp_path / "w.png").exists() and not (tmp_path / "w.txt").exists()
     with pytest.raises(ValueError, match="give at least one run directory"):
         compare_figure([], str(out))
 
