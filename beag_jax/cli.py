@@ -339,9 +339,9 @@ def _plot(argv):
     for d in a.run_dirs:
         _check_run_dir(p, d)
     if a.compare is not None:  # said before any run is read, not after the drawing
-        from matplotlib.figure import Figure
+        from matplotlib.backend_bases import FigureCanvasBase
 
-        formats = Figure().canvas.get_supported_filetypes()
+        formats = FigureCanvasBase.get_supported_filetypes()
         ext = os.path.splitext(a.compare)[1].lstrip(".").lower()
         if ext not in formats:
             p.error(f"--compare {a.compare!r}: name an image file, one of "

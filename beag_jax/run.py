@@ -402,11 +402,16 @@ def _check_hparams(cfg: TrainConfig, hparams: dict[str, list], rows: int) -> dic
 RUN_FILES = ("config.json", "metrics.jsonl", "checkpoints")
 
 
+def run_files_in(run_dir: str) -> list[str]:
+    """Which of a run's files (`RUN_FILES`) `run_dir` holds: none unless it holds a run."""
+    return [f for f in RUN_FILES if os.path.exists(os.path.join(run_dir, f))]
+
+
 def refuse_existing_run(run_dir: str) -> None:
     """ValueError if `run_dir` holds a run: a fresh run there would overwrite its config and
     metrics but keep its checkpoints, newer than the new run's (orbax skips saving an older
     step), so a later --resume would restore the old run."""
-    found = [f for f in RUN_FILES if os.path.exists(os.path.join(run_dir, f))]
+    found = run_files_in(run_dir)
     if found:
         raise ValueError(
             f"out={run_dir!r} already holds a run ({', '.join(found)}): continue it with "

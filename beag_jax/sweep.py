@@ -152,9 +152,9 @@ def sweep_run_state(run_dir: str, cfg: TrainConfig, seeds: list[int], hparams: d
     stopped: "new" (no run in `run_dir`), "stopped" (this very run, stopped before its last
     epoch: resumed) or "finished" (its rows reach the last epoch: read, not trained again).
     A run there of another config, seeds, traced values or base seed is refused."""
-    from beag_jax.run import RUN_FILES, config_to_dict
+    from beag_jax.run import config_to_dict, run_files_in
 
-    if not any(os.path.exists(os.path.join(run_dir, f)) for f in RUN_FILES):
+    if not run_files_in(run_dir):
         return "new"
     try:
         with open(os.path.join(run_dir, "config.json")) as f:
