@@ -79,24 +79,21 @@ class TrainConfig:
     env then reaches leaves V_u. Parallel envs make that happen: envs timing out together cut
     a node that others reach later in the round, and FindPath routes through V_u until a
     refinement lands. True (released code): it stays cut until refined."""
-    failure_rule: str = "per_env"
+    failure_rule: str = "per_step"
     """How the failures of parallel envs add up in n^a (Algorithm 1); with one env every rule
-    is Algorithm 1's count. 'per_env': every env's timeout counts (num_envs envs timing out
-    on a node together add num_envs). 'per_round': a round of num_envs parallel episodes adds,
-    per node, the most times any one env failed it in that round, so tau_n spans several
-    rounds of learning; cuts then come later, of unreachable nodes too (docs/options.md:
-    slower on the point maze, and on AntMaze-U no seed of five reached 0.9). 'per_tau_t': a
-    node's failure counts only once tau_t steps have passed since its last counted one, the
-    fastest one env can fail it, so the tau_n + 1 failures that cut a node span at least
-    tau_n x tau_t steps of learning (docs/options.md: slower on the point maze, and 0 of 5
-    AntMaze-U seeds at 0.9).
-    'per_step': envs timing out on a node at the same step add 1 (one policy's one trial, as
-    one env's timeout is); timeouts at other steps each count, as under per_env. Aimed at the
-    round's first chases, which start together and time out together: under per_env they cut
-    AntMaze-U's free node (4, 0) beside the start in the first epoch of the seeds that
-    failed, and per_step keeps it there (docs/options.md). On the point maze at those
-    runs' 128 envs the two rules came out close over six seeds. Not yet run through a whole
-    AntMaze run."""
+    is Algorithm 1's count. 'per_step' (default): envs timing out on a node at the same step
+    add 1 (one policy's one trial, as one env's timeout is); timeouts at other steps each
+    count. 'per_env': every env's timeout counts (num_envs envs timing out on a node together
+    add num_envs): a round's first chases start and time out together, and on AntMaze-U that
+    cut the free node (4, 0) beside the start in the first epoch of three of the four seeds
+    that failed; over seeds 0-9 per_step had one seed that never learned against per_env's
+    three, 7 of 10 reaching 0.9 under each (docs/options.md). 'per_round': a round of
+    num_envs parallel episodes adds, per node, the most times any one env failed it in that
+    round, so tau_n spans several rounds of learning; cuts then come later, of unreachable
+    nodes too (no AntMaze-U seed of five reached 0.9). 'per_tau_t': a node's failure counts
+    only once tau_t steps have passed since its last counted one, the fastest one env can
+    fail it, so the tau_n + 1 failures that cut a node span at least tau_n x tau_t steps of
+    learning (0 of 5 AntMaze-U seeds at 0.9)."""
     reach_radius: float | None = None
     """A waypoint is reached within this distance; None = the env's delta_r (0.5 Ant)."""
     edge_weights: str = "critic"

@@ -9,8 +9,8 @@
 # step: UPE=1 is the released replay ratio (one gradient step per env step), its run named
 # antmaze_u_1m_upe1. EVAL_EVERY (default 2) sets how often it evaluates (the evaluation never
 # changes training, so the run learns the same), BASE_SEED (default 0) which seeds it trains
-# (the run's name gets _base<BASE_SEED>), FAILURE_RULE (default per_env) how parallel envs'
-# failures add up in n^a (per_round, per_tau_t, per_step: the run's name gets _<rule>),
+# (the run's name gets _base<BASE_SEED>), FAILURE_RULE (default per_step) how parallel envs'
+# failures add up in n^a (per_env, per_round, per_tau_t: the run's name gets _<rule>),
 # PRESET (default paper) the preset (released-code: the name gets _released_code),
 # INTEGRATOR (default: the ant's RK4) the integrator (Euler: the name gets _euler),
 # REFINE_CHOICE (default any) which cut node Algorithm 6 refines (on_path: _on_path),
@@ -21,6 +21,6 @@ name=$(bash benchmarks/device/gpu_run_name.sh)
 bash experiments/gpu_train_resumable.sh "$name" antmaze-u "${BUDGET_S:-480}" \
   --seeds 5 --base-seed "${BASE_SEED:-0}" --config.num-envs 128 \
   --config.updates-per-env-step "${UPE:-0.5}" --config.episodes-per-epoch 128 \
-  --config.eval-every "${EVAL_EVERY:-2}" --config.failure-rule "${FAILURE_RULE:-per_env}" \
+  --config.eval-every "${EVAL_EVERY:-2}" --config.failure-rule "${FAILURE_RULE:-per_step}" \
   --config.refine-choice "${REFINE_CHOICE:-any}" ${INTEGRATOR:+--config.integrator "$INTEGRATOR"} \
   ${GRID_ORIGIN:+--config.graph.grid-origin $GRID_ORIGIN}
