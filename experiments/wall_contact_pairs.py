@@ -26,7 +26,7 @@ import numpy as np
 
 from envs.ant_maze import AntMaze
 
-NS = (1, 2, 4, 8)
+NS = (1, 2, 4, 5, 6, 8)
 FRAME_SKIP = 5
 
 
