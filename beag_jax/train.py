@@ -477,15 +477,15 @@ def make_train(cfg: TrainConfig, env, make_distance_fn: MakeDistanceFn | None = 
         attempted = tracker.timer == 0
         tracker, reached, timeout = advance_tracker(ts.hparams, tracker, achieved, target, node,
                                                     on_node)
+        # A timeout is never a reach (advance_tracker), so `timeout` marks the failed chases.
         if cfg.failure_rule == "per_round":
             tracker, failed = round_failures(tracker, node, timeout)
         elif cfg.failure_rule == "per_tau_t":
-            tracker, failed = paced_failures(tracker, node, timeout & ~reached, t,
-                                             ts.hparams.tau_t)
+            tracker, failed = paced_failures(tracker, node, timeout, t, ts.hparams.tau_t)
         elif cfg.failure_rule == "per_step":
-            failed = simultaneous_failures(node, timeout & ~reached, n)
+            failed = simultaneous_failures(node, timeout, n)
         else:
-            failed = G.count_per_node(node, timeout & ~reached, n)
+            failed = G.count_per_node(node, timeout, n)
         graph = G.record_counts(ts.graph, G.count_per_node(node, reached, n), failed,
                                 ts.hparams.tau_n, cfg.permanent_cut)
         # Remember a real state for each reached node (lowest env index wins, deterministic).
