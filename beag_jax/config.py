@@ -86,8 +86,8 @@ class TrainConfig:
     count. 'per_env': every env's timeout counts (num_envs envs timing out on a node together
     add num_envs): a round's first chases start and time out together, and on AntMaze-U that
     cut the free node (4, 0) beside the start in the first epoch of three of the four seeds
-    that failed; over seeds 0-9 per_step had one seed that never learned against per_env's
-    three, 7 of 10 reaching 0.9 under each (docs/options.md). 'per_round': a round of
+    that failed; on seeds 0-4 per_step reached 0.9 on 4 against per_env's 3, and no seed of
+    ten had a free node cut in the first epoch (docs/options.md). 'per_round': a round of
     num_envs parallel episodes adds, per node, the most times any one env failed it in that
     round, so tau_n spans several rounds of learning; cuts then come later, of unreachable
     nodes too (no AntMaze-U seed of five reached 0.9). 'per_tau_t': a node's failure counts

@@ -165,7 +165,8 @@ def _training_end_text(last: list[dict]) -> str:
     def per_seed(key, fmt):
         return ", ".join(format(r[key], fmt) for r in last)
 
-    parts = [f"waypoint timeouts {per_seed('train/waypoint_timeouts', '.0f')}",
+    parts = [f"success {per_seed('train/success', '.2f')}",
+             f"waypoint timeouts {per_seed('train/waypoint_timeouts', '.0f')}",
              f"mean distance to the waypoint at a timeout {per_seed('train/timeout_gap', '.2f')}"]
     if all("train/upside_down" in r for r in last):
         parts.append(f"share ended upside down {per_seed('train/upside_down', '.2f')}")
@@ -493,6 +494,52 @@ def refinement_table(runs: list[str], min_seeds: int = 3) -> list[str]:
                     f"nodes within {OPEN_SPACE_MARGIN:g} of a wall or the box's edge (the "
                     "seeds the snapshots hold) |",
                     "|---|---|---|---|---|---|---|---|---|---|", *lines, ""]
+    return out
+
+
+def _permanent_cut_text(cfg: dict) -> str:
+    """`permanent_cut` as run; configs written before the option have permanent cuts (Eq. 5's
+    reopening came with it, at 3640955)."""
+    if "permanent_cut" not in cfg:
+        return "yes (before the option)"
+    return "yes" if cfg["permanent_cut"] else "no"
+
+
+def learned_table(runs: list[str], min_seeds: int = 3) -> list[str]:
+    """Per env, its runs of at least `min_seeds` seeds with the options that change how the
+    graph is cut and refined: how many seeds reached 0.9 at some evaluation, and whether each
+    seed was still learning at the end, from its last epoch's training episodes (128 a seed in
+    the GPU runs, against 10 evaluation episodes: one seed's evaluation swings from 0.7 to 0.0
+    while its training success holds 0.9)."""
+    by_env, _ = _runs_by_env(runs)
+    out = []
+    for env, dirs in sorted(by_env.items()):
+        lines = []
+        for d in dirs:
+            r = read_run(d)
+            seeds = r.meta["seeds"]
+            if len(seeds) < min_seeds:
+                continue
+            cfg = r.meta["config"]
+            train = [x["train/success"] for x in sorted(
+                (x for x in r.rows if x["epoch"] == r.last_epoch), key=lambda x: x["seed"])]
+            final = np.mean([x["eval/success"] for x in r.final])
+            lines.append(
+                f"| {os.path.basename(d)} | {cfg.get('failure_rule', 'per_env')} | "
+                f"{cfg.get('refine_choice', 'any')} | {_permanent_cut_text(cfg)} | "
+                f"{r.meta.get('base_seed', 0)} | {r.steps:,} | "
+                f"{sum(t is not None for t in r.to09)}/{len(seeds)} | {final:.2f} | "
+                + ", ".join(f"{t:.2f}" for t in train) + f" | {sum(t == 0 for t in train)} | "
+                f"{sum(t >= 0.85 for t in train)} |")
+        if lines:
+            out += [f"### Which seeds learned: {env} (runs of {min_seeds}+ seeds)", "",
+                    "Training success: the share of the last epoch's training episodes that "
+                    "reached the goal (planner and exploration noise in the loop).", "",
+                    "| run | failures counted | refine choice | cuts kept until refined | base "
+                    "seed | env steps per seed | seeds at 0.9 (some evaluation) | final "
+                    "evaluation success | last epoch's training success per seed | seeds with "
+                    "none | seeds at 0.85 or more |",
+                    "|---|---|---|---|---|---|---|---|---|---|---|", *lines, ""]
     return out
 
 
@@ -893,6 +940,7 @@ def render(figure_dir: str | None = None) -> tuple[str, str | None]:
     done = {json.load(open(os.path.join(d, "config.json")))["config"]["env"] for d in runs}
     body += schedule_table(runs)
     body += refinement_table(runs)
+    body += learned_table(runs)
     body += compared_figures(runs, figure_dir)
     missing = [v for k, v in planned.items() if k not in done]
     if missing:

@@ -109,13 +109,14 @@ def test_first_open_space_cut_tells_cuts_in_the_open_from_cuts_at_walls(tmp_path
 def test_training_end_line_lists_each_seeds_timeouts_gap_and_flips():
     """Hand-worked: seeds in order whatever the rows' order; the upside-down share only when
     the rows carry it."""
-    rows = [{"seed": 1, "train/waypoint_timeouts": 12.0, "train/timeout_gap": 2.345,
-             "train/upside_down": 0.125},
-            {"seed": 0, "train/waypoint_timeouts": 3.0, "train/timeout_gap": 0.0,
-             "train/upside_down": 0.0}]
+    rows = [{"seed": 1, "train/success": 0.5, "train/waypoint_timeouts": 12.0,
+             "train/timeout_gap": 2.345, "train/upside_down": 0.125},
+            {"seed": 0, "train/success": 1.0, "train/waypoint_timeouts": 3.0,
+             "train/timeout_gap": 0.0, "train/upside_down": 0.0}]
     assert M._training_end_text(rows) == (
-        "- last epoch's training episodes (per seed): waypoint timeouts 3, 12; mean distance "
-        "to the waypoint at a timeout 0.00, 2.35; share ended upside down 0.00, 0.12")
+        "- last epoch's training episodes (per seed): success 1.00, 0.50; waypoint timeouts 3, "
+        "12; mean distance to the waypoint at a timeout 0.00, 2.35; share ended upside down "
+        "0.00, 0.12")
     for r in rows:
         del r["train/upside_down"]
     assert M._training_end_text(rows).endswith("at a timeout 0.00, 2.35")
@@ -158,3 +159,41 @@ def test_run_sections_say_how_the_steps_run_compare_with_the_budget():
     final = [{"seed": 1, "eval/final_dist": 0.15}, {"seed": 0, "eval/final_dist": 0.4}]
     assert M._final_dist_text(final) == "; final distance to the goal per seed: 0.40, 0.15"
     assert M._final_dist_text([{"seed": 0}]) == ""
+
+
+def test_learned_table_counts_the_seeds_still_learning_at_the_end(tmp_path):
+    """Hand-made run of 3 seeds: seed 0 reaches 0.9 at epoch 1 and ends at training success
+    0.9, seed 1 never succeeds, seed 2 trains at 0.5; a config from before `failure_rule`
+    and `permanent_cut` reads as what those runs did (per_env, cuts permanent). Runs of fewer
+    seeds are left out."""
+    import json
+
+    def run(name, seeds, config):
+        d = tmp_path / name
+        d.mkdir()
+        (d / "config.json").write_text(json.dumps(
+            {"config": {"env": "point-maze-u", "num_envs": 4, "updates_per_env_step": 1.0,
+                        "batch_size": 256, **config}, "seeds": seeds, "base_seed": 7}))
+        (d / "run_info.json").write_text("{}")
+        train = {0: [0.2, 0.9], 1: [0.0, 0.0], 2: [0.1, 0.5]}
+        evals = {0: [0.9, 1.0], 1: [0.0, 0.0], 2: [0.3, 0.6]}
+        with open(d / "metrics.jsonl", "w") as f:
+            for epoch in (1, 2):
+                for s in seeds:
+                    f.write(json.dumps({"epoch": epoch, "seed": s, "train/env_steps": 100 * epoch,
+                                        "train/success": train[s][epoch - 1],
+                                        "eval/success": evals[s][epoch - 1]}) + "\n")
+        return str(d)
+
+    old = run("old", [0, 1, 2], {})
+    new = run("new", [0, 1, 2], {"failure_rule": "per_step", "refine_choice": "on_path",
+                                 "permanent_cut": False})
+    small = run("small", [0, 1], {"failure_rule": "per_step"})
+    lines = M.learned_table([old, new, small])
+    rows = [x for x in lines if x.startswith("| old") or x.startswith("| new")
+            or x.startswith("| small")]
+    assert rows == [
+        "| old | per_env | any | yes (before the option) | 7 | 200 | 1/3 | 0.53 | 0.90, 0.00, "
+        "0.50 | 1 | 1 |",
+        "| new | per_step | on_path | no | 7 | 200 | 1/3 | 0.53 | 0.90, 0.00, 0.50 | 1 | 1 |",
+    ]
