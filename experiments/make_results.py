@@ -509,8 +509,8 @@ def learned_table(runs: list[str], min_seeds: int = 3) -> list[str]:
     """Per env, its runs of at least `min_seeds` seeds with the options that change how the
     graph is cut and refined: how many seeds reached 0.9 at some evaluation, and whether each
     seed was still learning at the end, from its last epoch's training episodes (128 a seed in
-    the GPU runs, against 10 evaluation episodes: one seed's evaluation swings from 0.7 to 0.0
-    while its training success holds 0.9)."""
+    the GPU runs, with exploration noise, against 10 deterministic evaluation episodes: one
+    AntMaze-U seed evaluated 0.0 at the end while its training success held 0.91)."""
     by_env, _ = _runs_by_env(runs)
     out = []
     for env, dirs in sorted(by_env.items()):
