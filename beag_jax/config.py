@@ -21,7 +21,7 @@ from beag_jax.planner import PlannerConfig
 EDGE_WEIGHTS = ("critic", "euclidean", "constant")
 REFINE_TRIGGERS = ("path", "released")
 REFINE_CHOICES = ("any", "on_path")
-FAILURE_RULES = ("per_round", "per_env", "per_tau_t", "per_step")
+FAILURE_RULES = ("per_step", "per_env", "per_round", "per_tau_t")
 PRESETS = ("paper", "released-code")
 
 
@@ -272,20 +272,23 @@ class TrainConfig:
         if self.tau_t >= t:
             raise ValueError(f"tau_t={self.tau_t} must be < the episode length T={t}")
         if self.edge_weights not in EDGE_WEIGHTS:
-            raise ValueError(f"edge_weights={self.edge_weights!r}; allowed: {EDGE_WEIGHTS}")
+            raise ValueError(f"edge_weights={self.edge_weights!r}; "
+                             f"allowed: {', '.join(EDGE_WEIGHTS)}")
         if self.refine_trigger not in REFINE_TRIGGERS:
             raise ValueError(
-                f"refine_trigger={self.refine_trigger!r}; allowed: {REFINE_TRIGGERS}"
+                f"refine_trigger={self.refine_trigger!r}; allowed: {', '.join(REFINE_TRIGGERS)}"
             )
         if self.refine_choice not in REFINE_CHOICES:
-            raise ValueError(f"refine_choice={self.refine_choice!r}; allowed: {REFINE_CHOICES}")
+            raise ValueError(f"refine_choice={self.refine_choice!r}; "
+                             f"allowed: {', '.join(REFINE_CHOICES)}")
         if self.refine_choice != "any" and self.refine_trigger != "path":
             raise ValueError(
                 f"refine_choice={self.refine_choice!r} needs refine_trigger='path' (got "
                 f"{self.refine_trigger!r}, whose expand() refines every failed node)"
             )
         if self.failure_rule not in FAILURE_RULES:
-            raise ValueError(f"failure_rule={self.failure_rule!r}; allowed: {FAILURE_RULES}")
+            raise ValueError(f"failure_rule={self.failure_rule!r}; "
+                             f"allowed: {', '.join(FAILURE_RULES)}")
         if self.updates_per_env_step < 0:
             raise ValueError(f"updates_per_env_step={self.updates_per_env_step}; must be >= 0")
         if not self.constant_weight > 0:
@@ -414,4 +417,4 @@ def get_preset(name: str, env_name: str, env) -> TrainConfig:
         return paper_preset(env_name, env)
     if name == "released-code":
         return released_preset(env_name, env)
-    raise ValueError(f"preset={name!r}; allowed: {PRESETS}")
+    raise ValueError(f"preset={name!r}; allowed: {', '.join(PRESETS)}")

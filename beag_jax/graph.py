@@ -67,9 +67,10 @@ class GraphConfig:
 
     def validate(self, goal_low: np.ndarray, goal_high: np.ndarray) -> None:
         if self.layout not in LAYOUTS:
-            raise ValueError(f"graph.layout={self.layout!r}; allowed: {LAYOUTS}")
+            raise ValueError(f"graph.layout={self.layout!r}; allowed: {', '.join(LAYOUTS)}")
         if self.connectivity not in CONNECTIVITIES:
-            raise ValueError(f"graph.connectivity={self.connectivity!r}; allowed: {CONNECTIVITIES}")
+            raise ValueError(f"graph.connectivity={self.connectivity!r}; "
+                             f"allowed: {', '.join(CONNECTIVITIES)}")
         if not self.delta0 > 0:
             raise ValueError(f"graph.delta0={self.delta0}; must be > 0")
         if self.max_degree < 1:

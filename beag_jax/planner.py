@@ -93,7 +93,8 @@ class PlannerConfig:
 
     def validate(self) -> None:
         if self.attach_rule not in ATTACH_RULES:
-            raise ValueError(f"planner.attach_rule={self.attach_rule!r}; allowed: {ATTACH_RULES}")
+            raise ValueError(f"planner.attach_rule={self.attach_rule!r}; "
+                             f"allowed: {', '.join(ATTACH_RULES)}")
         if self.max_path_len < 2:
             raise ValueError(
                 f"planner.max_path_len={self.max_path_len}; must be >= 2 (a path replanned "
@@ -119,7 +120,8 @@ class PlannerConfig:
             raise ValueError(f"planner.wide_rows={self.wide_rows}; must be >= 0 or None")
         if self.shortest_path not in SHORTEST_PATH_KERNELS:
             raise ValueError(
-                f"planner.shortest_path={self.shortest_path!r}; allowed: {SHORTEST_PATH_KERNELS}"
+                f"planner.shortest_path={self.shortest_path!r}; "
+                f"allowed: {', '.join(SHORTEST_PATH_KERNELS)}"
             )
         if self.shortest_path == "native":
             if jax.default_backend() != "cpu":

@@ -303,7 +303,7 @@ def compile_order() -> str:
     sooner chained (benchmarks/README.md, "Next device-tool calls")."""
     order = os.environ.get(COMPILE_ORDER_VAR, "side_by_side")
     if order not in COMPILE_ORDERS:
-        raise ValueError(f"{COMPILE_ORDER_VAR}={order!r}; allowed: {COMPILE_ORDERS}")
+        raise ValueError(f"{COMPILE_ORDER_VAR}={order!r}; allowed: {', '.join(COMPILE_ORDERS)}")
     return order
 
 

@@ -168,7 +168,7 @@ class AntMaze(MujocoGoalEnv):
         envs/mujoco_c.py); `physics_threads`: C MuJoCo's thread pool (None = every core)."""
         self._check_goal_setting(goal_setting)
         if layout not in LAYOUTS:
-            raise ValueError(f"layout={layout!r}; allowed: {sorted(LAYOUTS)}")
+            raise ValueError(f"layout={layout!r}; allowed: {', '.join(sorted(LAYOUTS))}")
         self._check_integrator(integrator)
         if frame_skip < 1 or max_episode_steps < 1:
             raise ValueError(

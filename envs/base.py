@@ -58,7 +58,7 @@ class GoalEnv(Env, abc.ABC):
 
     def _check_goal_setting(self, goal_setting: str) -> None:
         if goal_setting not in GOAL_SETTINGS:
-            raise ValueError(f"goal_setting={goal_setting!r}; allowed: {GOAL_SETTINGS}")
+            raise ValueError(f"goal_setting={goal_setting!r}; allowed: {', '.join(GOAL_SETTINGS)}")
 
     @staticmethod
     def _check_integrator(integrator: str) -> None:

@@ -31,7 +31,7 @@ class PointMaze(GoalEnv):
     ):
         self._check_goal_setting(goal_setting)
         if layout not in LAYOUTS:
-            raise ValueError(f"layout={layout!r}; allowed: {sorted(LAYOUTS)}")
+            raise ValueError(f"layout={layout!r}; allowed: {', '.join(sorted(LAYOUTS))}")
         if max_episode_steps < 1:
             raise ValueError(f"max_episode_steps={max_episode_steps}; must be >= 1")
         self.layout: Layout = LAYOUTS[layout]
