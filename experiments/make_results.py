@@ -158,8 +158,9 @@ def _speed_lines(info: dict, rows: list[dict], total: int) -> list[str]:
 
 
 def _training_end_text(last: list[dict]) -> str:
-    """The last epoch's training episodes per seed: where timed-out chases ended and how many
-    ants ended on their backs (metrics the trainer logs since 857116b)."""
+    """The last epoch's training episodes per seed: how many reached the goal, where timed-out
+    chases ended and how many ants ended on their backs (metrics the trainer logs since
+    857116b)."""
     last = sorted(last, key=lambda r: r["seed"])
 
     def per_seed(key, fmt):
