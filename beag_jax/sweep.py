@@ -146,6 +146,22 @@ def run_sweep(cfg: TrainConfig, out: str, grid: dict[str, list[str]], seeds: lis
     return path
 
 
+def config_differences(there: dict, here: dict, most: int = 4) -> str:
+    """The config.json fields (dotted) whose values differ, as "field there -> here", at most
+    `most` of them: what a refusal should name (e.g. a default changed since the run)."""
+    def flat(d, prefix=""):
+        out = {}
+        for k, v in d.items():
+            out.update(flat(v, f"{prefix}{k}.") if isinstance(v, dict) else {prefix + k: v})
+        return out
+
+    a, b = flat(there), flat(here)
+    keys = [k for k in sorted(set(a) | set(b)) if a.get(k, "<absent>") != b.get(k, "<absent>")]
+    said = ", ".join(f"{k} {a.get(k, '<absent>')!r} -> {b.get(k, '<absent>')!r}"
+                     for k in keys[:most])
+    return said + (f" and {len(keys) - most} more" if len(keys) > most else "")
+
+
 def sweep_run_state(run_dir: str, cfg: TrainConfig, seeds: list[int], hparams: dict,
                     base_seed: int) -> str:
     """Where a sweep's run stands, so that the same `beag sweep` again goes on where it
@@ -166,10 +182,12 @@ def sweep_run_state(run_dir: str, cfg: TrainConfig, seeds: list[int], hparams: d
     want = json.loads(json.dumps(want))  # tuples as config.json has them, lists
     differs = [k for k in want if meta is None or meta.get(k) != want[k]]
     if differs:
+        why = ": no readable config.json" if meta is None else ""
+        if "config" in differs and meta is not None:
+            why = "; config: " + config_differences(meta.get("config") or {}, want["config"])
         raise ValueError(
-            f"{run_dir!r} holds a run, but not this sweep's ({', '.join(differs)} differ"
-            f"{'' if meta is not None else ': no readable config.json'}): give the sweep "
-            "another --out, or remove that directory"
+            f"{run_dir!r} holds a run, but not this sweep's ({', '.join(differs)} differ{why}):"
+            " give the sweep another --out, or remove that directory"
         )
     done = max((r["epoch"] for r in read_rows(run_dir)), default=0)
     return "finished" if done >= meta["num_epochs"] else "stopped"

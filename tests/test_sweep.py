@@ -151,7 +151,7 @@ def test_the_same_sweep_again_goes_on_where_it_stopped(tmp_path, monkeypatch):
     monkeypatch.setattr("beag_jax.run.train_run", no_training)
     assert open(sweep.run_sweep(tiny(), out, grid, [0], progress=False)).read() == summary
     with pytest.raises(ValueError, match=r"batch_size=16' holds a run, but not this sweep's "
-                                         r"\(config differ"):
+                                         r"\(config differ; config: tau_t \d+ -> 14\)"):
         sweep.run_sweep(tiny(tau_t=14), out, grid, [0], progress=False)
     with pytest.raises(ValueError, match=r"\(seeds, hparams differ"):
         sweep.run_sweep(tiny(), out, parse_grid(["batch_size=16", "tau_n=1,2"]), [0, 1],
@@ -175,3 +175,13 @@ def test_the_epoch_clock_comes_from_the_rows_and_survives_a_resume(tmp_path):
         json.dump({"resumed": False, "epoch_s": [5.0, 7.0],
                    "init_s_incl_compile_and_warmup": 1.0}, f)
     assert epoch_clock(old, read_run_info(str(tmp_path))) == {1: 6.0, 2: 13.0}
+
+
+def test_config_differences_name_the_fields_there_and_here():
+    """Hand-made configs: nested fields dotted, a field only one side has, at most `most`."""
+    there = {"tau_t": 200, "failure_rule": "per_env", "graph": {"delta0": 4.0}}
+    here = {"tau_t": 200, "failure_rule": "per_step", "graph": {"delta0": 2.0}, "new": 1}
+    assert sweep.config_differences(there, here) == (
+        "failure_rule 'per_env' -> 'per_step', graph.delta0 4.0 -> 2.0, new '<absent>' -> 1")
+    assert sweep.config_differences(there, here, most=1) == (
+        "failure_rule 'per_env' -> 'per_step' and 2 more")
