@@ -149,13 +149,9 @@ def run_sweep(cfg: TrainConfig, out: str, grid: dict[str, list[str]], seeds: lis
 def config_differences(there: dict, here: dict, most: int = 4) -> str:
     """The config.json fields (dotted) whose values differ, as "field there -> here", at most
     `most` of them: what a refusal should name (e.g. a default changed since the run)."""
-    def flat(d, prefix=""):
-        out = {}
-        for k, v in d.items():
-            out.update(flat(v, f"{prefix}{k}.") if isinstance(v, dict) else {prefix + k: v})
-        return out
+    from flax.traverse_util import flatten_dict
 
-    a, b = flat(there), flat(here)
+    a, b = flatten_dict(there, sep="."), flatten_dict(here, sep=".")
     keys = [k for k in sorted(set(a) | set(b)) if a.get(k, "<absent>") != b.get(k, "<absent>")]
     said = ", ".join(f"{k} {a.get(k, '<absent>')!r} -> {b.get(k, '<absent>')!r}"
                      for k in keys[:most])
@@ -182,9 +178,12 @@ def sweep_run_state(run_dir: str, cfg: TrainConfig, seeds: list[int], hparams: d
     want = json.loads(json.dumps(want))  # tuples as config.json has them, lists
     differs = [k for k in want if meta is None or meta.get(k) != want[k]]
     if differs:
-        why = ": no readable config.json" if meta is None else ""
-        if "config" in differs and meta is not None:
+        if meta is None:
+            why = ": no readable config.json"
+        elif "config" in differs:
             why = "; config: " + config_differences(meta.get("config") or {}, want["config"])
+        else:
+            why = ""
         raise ValueError(
             f"{run_dir!r} holds a run, but not this sweep's ({', '.join(differs)} differ{why}):"
             " give the sweep another --out, or remove that directory"

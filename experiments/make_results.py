@@ -200,7 +200,7 @@ def summarize(run_dir: str) -> str:
         f"edge weights {meta.get('make_distance_fn') or cfg['edge_weights']}, "
         f"goal setting {cfg['goal_setting']}, "
         # (runs from before failure_rule existed summed every env's failures)
-        f"failures counted {cfg.get('failure_rule', 'per_env')}, "
+        f"failures counted {_failure_rule(cfg)}, "
         f"network compute dtype "
         f"{cfg['agent']['networks'].get('compute_dtype', 'float32')}, "
         + ("" if cfg["env"] == "point-maze-u" else f"physics {cfg.get('physics', 'mjx')}, ")
@@ -498,6 +498,12 @@ def refinement_table(runs: list[str], min_seeds: int = 3) -> list[str]:
     return out
 
 
+def _failure_rule(cfg: dict) -> str:
+    """`failure_rule` as run; configs written before the option summed every env's failure
+    (per_env, as `run.config_from_dict` reads them)."""
+    return cfg.get("failure_rule", "per_env")
+
+
 def _permanent_cut_text(cfg: dict) -> str:
     """`permanent_cut` as run; configs written before the option have permanent cuts (Eq. 5's
     reopening came with it, at 3640955)."""
@@ -526,7 +532,7 @@ def learned_table(runs: list[str], min_seeds: int = 3) -> list[str]:
                 (x for x in r.rows if x["epoch"] == r.last_epoch), key=lambda x: x["seed"])]
             final = np.mean([x["eval/success"] for x in r.final])
             lines.append(
-                f"| {os.path.basename(d)} | {cfg.get('failure_rule', 'per_env')} | "
+                f"| {os.path.basename(d)} | {_failure_rule(cfg)} | "
                 f"{cfg.get('refine_choice', 'any')} | {_permanent_cut_text(cfg)} | "
                 f"{r.meta.get('base_seed', 0)} | {r.steps:,} | "
                 f"{sum(t is not None for t in r.to09)}/{len(seeds)} | {final:.2f} | "
