@@ -300,7 +300,7 @@ def compile_order() -> str:
     run). Side by side is what the start-up rows of this project's CPU were measured with
     (docs/planner_and_loop.md, "Start-up"); on one H100 (session 32) the epoch took 59.9 s
     to compile beside the others against 28.8 s alone, so there the epoch may be ready
-    sooner chained (benchmarks/README.md, "Next device-tool calls")."""
+    sooner chained (benchmarks/device/README.md, "Next calls, in order")."""
     order = os.environ.get(COMPILE_ORDER_VAR, "side_by_side")
     if order not in COMPILE_ORDERS:
         raise ValueError(f"{COMPILE_ORDER_VAR}={order!r}; allowed: {', '.join(COMPILE_ORDERS)}")
