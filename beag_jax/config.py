@@ -61,6 +61,12 @@ class TrainConfig:
     """MuJoCo integrator of the Ant and Reacher models; None = the environment's own (RK4,
     as released). 'Euler' is the faster option (tests/test_envs.py: the ant's gait stays
     close to RK4's); 'implicitfast' is also allowed."""
+    max_geom_pairs: int | None = None
+    """Wall contacts MJX keeps per geom-type pair in the ant mazes; None = the env's own, 8.
+    Fewer are faster and may drop contacts: in C MuJoCo rollouts of ants pushed into the
+    walls, keeping 6 dropped none and keeping 5 dropped some (results/wall_contact_pairs); on
+    an H100 at 4096 envs the walls cost 1.27x with 6 and 1.36x with 8 (docs/environments.md).
+    MJX physics only."""
     physics: str = "mjx"
     """Physics backend of the MuJoCo envs: 'mjx' (any device) or 'mujoco' (C MuJoCo, the
     released simulator, through a JAX callback inside the compiled loop: on this project's
@@ -214,7 +220,7 @@ class TrainConfig:
 
     def env_kwargs(self) -> dict:
         """The constructor overrides `envs.make(self.env, ...)` gets, checked first."""
-        from envs.base import INTEGRATORS
+        from envs.base import INTEGRATORS, check_max_geom_pairs
         from envs.physics import PHYSICS, check_physics_threads
 
         if self.integrator is not None and self.integrator not in INTEGRATORS:
@@ -226,6 +232,13 @@ class TrainConfig:
         kw = {"goal_setting": self.goal_setting}
         if self.episode_length is not None:
             kw["max_episode_steps"] = self.episode_length
+        if self.max_geom_pairs is not None:
+            check_max_geom_pairs(self.max_geom_pairs)
+            if not self.env.startswith("antmaze-") or self.physics != "mjx":
+                raise ValueError(
+                    f"max_geom_pairs={self.max_geom_pairs!r}: only the ant mazes on MJX physics "
+                    f"keep wall pairs (env={self.env!r}, physics={self.physics!r}); leave it None")
+            kw["max_geom_pairs"] = self.max_geom_pairs
         if self.env == "point-maze-u":
             if self.integrator is not None or self.physics != "mjx":
                 raise ValueError("integrator, physics: point-maze-u is not a MuJoCo model; "

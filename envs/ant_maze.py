@@ -26,6 +26,7 @@ import mujoco
 import numpy as np
 from mujoco import mjx
 
+from envs.base import check_max_geom_pairs
 from envs.layouts import LAYOUTS, Layout
 from envs.physics import MujocoGoalEnv
 
@@ -83,6 +84,7 @@ def ant_maze_xml(
     MJX pairs geoms, not bodies, so its model keeps them in the world (bodies would only add
     kinematics work).
     """
+    check_max_geom_pairs(max_geom_pairs)
     custom = ""
     if max_geom_pairs is not None:
         # MJX 3.17 reads these from the first numerics of <custom>: keep them first.
@@ -170,6 +172,7 @@ class AntMaze(MujocoGoalEnv):
         if layout not in LAYOUTS:
             raise ValueError(f"layout={layout!r}; allowed: {', '.join(sorted(LAYOUTS))}")
         self._check_integrator(integrator)
+        check_max_geom_pairs(max_geom_pairs)
         if frame_skip < 1 or max_episode_steps < 1:
             raise ValueError(
                 f"frame_skip={frame_skip}, max_episode_steps={max_episode_steps}; both must be >= 1"

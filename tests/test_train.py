@@ -187,6 +187,8 @@ def test_evaluation_does_not_change_training_state(compiled):
     ({"physics": "bullet"}, "physics"),
     ({"physics": "mujoco"}, "physics"),  # nor here
     ({"physics_threads": 2}, "physics_threads"),  # C MuJoCo's pool, without C MuJoCo
+    ({"max_geom_pairs": 6}, "max_geom_pairs=6: only the ant mazes"),  # no walls to pair
+    ({"max_geom_pairs": 0}, r"max_geom_pairs=0; allowed: an int >= 1"),
     ({"constant_weight": -1.0}, "constant_weight=-1.0"),
     ({"permanent_cut": "no"}, "permanent_cut='no'; must be True or False"),
     ({"replan_after_refinement": 1}, "replan_after_refinement=1"),
@@ -248,6 +250,26 @@ def test_bad_run_arguments_are_refused_before_anything_is_written(tmp_path, kw, 
     with pytest.raises(ValueError, match=match):
         train_run(tiny(), str(tmp_path / "run"), **{"seeds": 1, **kw})
     assert not (tmp_path / "run").exists()
+
+
+def test_max_geom_pairs_reaches_the_mjx_model_and_is_checked():
+    """The wall pairs MJX reads back from the built model are the config's; a count that
+    would switch the walls off, or one C MuJoCo would ignore, is refused before any build."""
+    from beag_jax.run import make_env
+
+    name = "antmaze-u"
+    paper = get_preset("paper", name, envs.make(name))
+    assert make_env(paper).collision_summary()["max_geom_pairs_read"] == 8
+    six = dataclasses.replace(paper, max_geom_pairs=6)
+    assert make_env(six).collision_summary()["max_geom_pairs_read"] == 6
+    for bad, match in [(0, "max_geom_pairs=0; allowed"), (True, "max_geom_pairs=True"),
+                       (2.5, "max_geom_pairs=2.5")]:
+        with pytest.raises(ValueError, match=match):
+            dataclasses.replace(paper, max_geom_pairs=bad).env_kwargs()
+        with pytest.raises(ValueError, match=match):
+            envs.make(name, max_geom_pairs=bad)
+    with pytest.raises(ValueError, match="only the ant mazes on MJX physics"):
+        dataclasses.replace(six, physics="mujoco").env_kwargs()
 
 
 def test_integrator_reaches_the_mujoco_model():
