@@ -197,3 +197,44 @@ def test_learned_table_counts_the_seeds_still_learning_at_the_end(tmp_path):
         "0.50 | 1 | 1 |",
         "| new | per_step | on_path | no | 7 | 200 | 1/3 | 0.53 | 0.90, 0.00, 0.50 | 1 | 1 |",
     ]
+
+
+def test_headline_table_counts_seeds_at_0p9_within_1m_and_names_preset_changes(tmp_path):
+    """Hand-made 5-seed AntMaze-U runs: a seed counts only if an evaluation at or before
+    1,000,000 env steps reached 0.9; the changes from today's paper preset are the config's
+    own (schedule fields aside), a config from before `failure_rule` and `permanent_cut`
+    reading as what those runs did. Random-goal runs and other envs are left out."""
+    import json
+
+    def run(name, config, first_hit, env="antmaze-u", goal_setting="fixed"):
+        d = tmp_path / name
+        d.mkdir()
+        (d / "config.json").write_text(json.dumps(
+            {"config": {"env": env, "goal_setting": goal_setting, "num_envs": 128,
+                        "updates_per_env_step": 0.5, "episodes_per_epoch": 128, **config},
+             "seeds": list(range(5))}))
+        (d / "run_info.json").write_text(json.dumps(
+            {"platform": "gpu", "device": "NVIDIA H100 80GB HBM3", "wall_s": 600.0}))
+        steps = {1: 600_000, 2: 1_000_000, 3: 1_040_000}
+        with open(d / "metrics.jsonl", "w") as f:
+            for epoch in (1, 2, 3):
+                for s in range(5):
+                    hit = first_hit[s] is not None and epoch >= first_hit[s]
+                    f.write(json.dumps({"epoch": epoch, "seed": s,
+                                        "train/env_steps": steps[epoch], "train/success": 0.5,
+                                        "eval/success": 0.9 if hit else 0.3}) + "\n")
+        return str(d)
+
+    new = run("new", {"failure_rule": "per_step", "permanent_cut": False, "tau_t": 200,
+                      "eval_every": 1}, [1, 1, 2, 3, None])
+    old = run("old", {"tau_t": 100, "eval_every": 3}, [1, 1, 1, 2, None])
+    random_goal = run("random", {}, [1] * 5, goal_setting="random")
+    point = run("point", {}, [1] * 5, env="point-maze-u")
+    rows = [x for x in M.headline_table([new, old, random_goal, point]) if x.startswith("| ")]
+    assert rows[1:] == [
+        "| new | NVIDIA H100 80GB HBM3 | 5 | 1,040,000 | none | 128 x 0.5 | 1 | 3/5 | 600,000, "
+        "600,000, 1,000,000, 1,040,000, - | 600 s | no |",
+        "| old | NVIDIA H100 80GB HBM3 | 5 | 1,040,000 | failure_rule per_env, permanent_cut "
+        "True, tau_t 100 | 128 x 0.5 | 3 | 4/5 | 600,000, 600,000, 600,000, 1,000,000, - | 600 s "
+        "| yes |",
+    ]
