@@ -233,7 +233,7 @@ class TrainConfig:
         if self.episode_length is not None:
             kw["max_episode_steps"] = self.episode_length
         if self.max_geom_pairs is not None:
-            check_max_geom_pairs(self.max_geom_pairs)
+            check_max_geom_pairs(self.max_geom_pairs, none_means="the env's own")
             if not self.env.startswith("antmaze-") or self.physics != "mjx":
                 raise ValueError(
                     f"max_geom_pairs={self.max_geom_pairs!r}: only the ant mazes on MJX physics "

@@ -18,19 +18,19 @@ from brax.envs.base import Env, State
 
 GOAL_SETTINGS = ("fixed", "random")
 INTEGRATORS = ("RK4", "Euler", "implicitfast")
+"""MuJoCo integrators the MJX models accept (RK4 is the released one)."""
 
 
-def check_max_geom_pairs(max_geom_pairs) -> None:
-    """None (every wall pair) or an int >= 1: MJX keeps the nearest k pairs per geom-type
-    pair, and k = 0 would drop every wall contact, switching the walls off without an error
-    (the traps in mjx_notes.md)."""
+def check_max_geom_pairs(max_geom_pairs, none_means: str = "every pair") -> None:
+    """None or an int >= 1: MJX keeps the nearest k pairs per geom-type pair, and k = 0 would
+    drop every wall contact, switching the walls off without an error (the traps in
+    mjx_notes.md). `none_means` says what None does where it is checked."""
     if max_geom_pairs is None:
         return
     if isinstance(max_geom_pairs, bool) or not isinstance(max_geom_pairs, int | np.integer) \
             or max_geom_pairs < 1:
         raise ValueError(f"max_geom_pairs={max_geom_pairs!r}; allowed: an int >= 1 (the wall "
-                         "pairs MJX keeps per geom-type pair, default 8) or None (every pair)")
-"""MuJoCo integrators the MJX models accept (RK4 is the released one)."""
+                         f"pairs MJX keeps per geom-type pair, default 8) or None ({none_means})")
 
 
 def batched_like(tree, like: jax.Array):
