@@ -75,6 +75,7 @@ def _curve(ax, xs, vals, label, key):
     if _is_rate(key):
         lo, hi = np.clip(lo, 0, 1), np.clip(hi, 0, 1)
     ax.fill_between(xs, lo, hi, alpha=0.2, color=line.get_color())
+    return line
 
 
 def _finish_curves(fig, ax, key, x, out, legend_below=False):
@@ -87,16 +88,30 @@ def _finish_curves(fig, ax, key, x, out, legend_below=False):
     if legend_below:  # long labels, one per run: under the axes, not over the curves
         ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.16), fontsize=7)
     else:
-        ax.legend(loc="lower right", fontsize=8)
+        ax.legend(loc="best", fontsize=8)  # a seed stuck at 0 runs along the bottom
     fig.savefig(out, dpi=120, bbox_inches="tight")
     plt.close(fig)
     return out
 
 
-def success_curve(run_dir: str, key: str = "eval/success", out: str | None = None) -> str:
-    xs, vals = success_series(run_dir, key)
+MAX_SEED_LINES = 16  # beyond this many seeds, one thin line each would hide the mean
+
+
+def success_axes(xs: np.ndarray, vals: np.ndarray, key: str = "eval/success"):
+    """The figure of a run's (epochs, seeds) curve: mean +- std over seeds and, for up to
+    MAX_SEED_LINES seeds, each seed as a thin line (a band alone hides one seed stuck at 0
+    beside four at 1)."""
     fig, ax = plt.subplots(figsize=(5, 3.5))
-    _curve(ax, xs, vals, f"{key} (mean over {vals.shape[1]} seeds)", key)
+    n = vals.shape[1]
+    line = _curve(ax, xs, vals, f"{key} (mean over {_count(n, 'seed')})", key)
+    if 1 < n <= MAX_SEED_LINES:
+        ax.plot(xs, vals, lw=0.7, alpha=0.45, color=line.get_color())
+        ax.plot([], [], lw=0.7, alpha=0.45, color=line.get_color(), label="each seed")
+    return fig, ax
+
+
+def success_curve(run_dir: str, key: str = "eval/success", out: str | None = None) -> str:
+    fig, ax = success_axes(*success_series(run_dir, key), key)
     return _finish_curves(fig, ax, key, "env_steps", out or os.path.join(run_dir, "success.png"))
 
 

@@ -185,3 +185,22 @@ def test_refined_between_names_algorithm_6s_choices_from_snapshots():
     # existed, so node 40, made and refined in the same span, is missed, as documented.
     assert refined_between(snap(b, False), snap(c, False)) == [((4.0, 4.0), 1), (u40, 1)]
     assert refined_between(snap(a, False), snap(c, False)) == [((4.0, 4.0), 2)]
+
+
+@pytest.mark.parametrize("seeds,lines", [(1, 1), (5, 1 + 5 + 1), (17, 1)])
+def test_the_success_curve_draws_each_seed_up_to_sixteen(seeds, lines):
+    """The mean, then one thin line per seed and a legend entry for them (2 to 16 seeds):
+    one seed at 0 beside others at 1 shows; one seed, or many, shows the mean alone."""
+    import matplotlib.pyplot as plt
+
+    from beag_jax.plots import success_axes
+
+    vals = np.tile(np.linspace(0, 1, 3)[:, None], (1, seeds))
+    fig, ax = success_axes(np.array([100, 200, 300]), vals)
+    drawn = ax.get_lines()
+    assert len(drawn) == lines
+    np.testing.assert_allclose(drawn[0].get_ydata(), vals.mean(1))
+    if lines > 1:
+        np.testing.assert_allclose(drawn[1].get_ydata(), vals[:, 0])
+        assert ax.get_legend_handles_labels()[1][-1] == "each seed"
+    plt.close(fig)
