@@ -446,6 +446,18 @@ def _write_meta(run_dir, cfg, seed_list, base_seed, trainer, hparams,
         json.dump(meta, f, indent=2)
 
 
+def backend_notes(cfg: TrainConfig, env, backend: str) -> list[str]:
+    """What a run on `backend` ('cpu', 'gpu', ...) could do faster, said once at its start:
+    on a CPU, C MuJoCo steps the MuJoCo envs inside the same compiled loop about twice as fast
+    end to end as MJX (README, "Command line")."""
+    from envs.physics import MujocoGoalEnv
+
+    if backend == "cpu" and cfg.physics == "mjx" and isinstance(env, MujocoGoalEnv):
+        return [f"{cfg.env} steps on MJX; on a CPU, --config.physics mujoco (C MuJoCo) trains "
+                "it about 2x faster (README, Command line)"]
+    return []
+
+
 def _train_seeds(cfg: TrainConfig, run_dir: str, seed_list: list[int],
                  hparams: dict[str, list], base_seed: int,
                  resume: bool, max_epochs: int | None, checkpoint_every: int, graph_every: int,
@@ -461,7 +473,7 @@ def _train_seeds(cfg: TrainConfig, run_dir: str, seed_list: list[int],
     os.makedirs(run_dir, exist_ok=True)
     if not resume:
         _write_meta(run_dir, cfg, seed_list, base_seed, trainer, hparams, make_distance_fn)
-        for note in cfg.rounding_notes(env):
+        for note in cfg.rounding_notes(env) + backend_notes(cfg, env, jax.default_backend()):
             print("note:", note)
     keys = seed_keys(base_seed, seed_list)
     hp = jax.vmap(lambda i: default_hparams(cfg, env, **{f: jnp.asarray(v)[i]

@@ -1310,3 +1310,17 @@ def test_compiling_in_background_returns_the_program_or_its_error():
 
     with pytest.raises(RuntimeError, match="XLA says no"):
         Compiling(Broken()).result()
+
+
+def test_a_cpu_run_on_mjx_is_told_of_c_mujoco():
+    """Only a MuJoCo env on MJX physics on a CPU backend gets the note; the jnp point maze,
+    a GPU and C MuJoCo itself get none."""
+    from beag_jax.run import backend_notes
+
+    ant = envs.make("antmaze-u")
+    cfg = get_preset("paper", "antmaze-u", ant)
+    assert "--config.physics mujoco" in backend_notes(cfg, ant, "cpu")[0]
+    assert backend_notes(cfg, ant, "gpu") == []
+    assert backend_notes(dataclasses.replace(cfg, physics="mujoco"), ant, "cpu") == []
+    point = envs.make("point-maze-u")
+    assert backend_notes(get_preset("paper", "point-maze-u", point), point, "cpu") == []
