@@ -172,7 +172,6 @@ class AntMaze(MujocoGoalEnv):
         if layout not in LAYOUTS:
             raise ValueError(f"layout={layout!r}; allowed: {', '.join(sorted(LAYOUTS))}")
         self._check_integrator(integrator)
-        check_max_geom_pairs(max_geom_pairs)
         if frame_skip < 1 or max_episode_steps < 1:
             raise ValueError(
                 f"frame_skip={frame_skip}, max_episode_steps={max_episode_steps}; both must be >= 1"

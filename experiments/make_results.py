@@ -498,10 +498,20 @@ def refinement_table(runs: list[str], min_seeds: int = 3) -> list[str]:
     return out
 
 
+ISSUE_BUDGET = 1_000_000  # issue 5: ">= 0.9 on at least 4 of 5 seeds within 1M env steps"
+# How a run is fitted to its card, not what BEAG does: shown in columns of their own.
+SCHEDULE_FIELDS = ("num_envs", "warmup_envs", "episodes_per_epoch", "updates_per_env_step",
+                   "eval_every", "total_env_steps", "graph.max_nodes", "buffer.capacity_episodes",
+                   "physics", "physics_threads")
+# What configs written before a field existed ran with: every env's failure counted (as
+# run.config_from_dict reads them) and permanent cuts (before Eq. 5's reopening, 3640955).
+LEGACY_VALUES = {"failure_rule": "per_env", "permanent_cut": True}
+
+
 def _failure_rule(cfg: dict) -> str:
     """`failure_rule` as run; configs written before the option summed every env's failure
     (per_env, as `run.config_from_dict` reads them)."""
-    return cfg.get("failure_rule", "per_env")
+    return cfg.get("failure_rule", LEGACY_VALUES["failure_rule"])
 
 
 def _permanent_cut_text(cfg: dict) -> str:
@@ -510,16 +520,6 @@ def _permanent_cut_text(cfg: dict) -> str:
     if "permanent_cut" not in cfg:
         return "yes (before the option)"
     return "yes" if cfg["permanent_cut"] else "no"
-
-
-ISSUE_BUDGET = 1_000_000  # issue 5: ">= 0.9 on at least 4 of 5 seeds within 1M env steps"
-# How a run is fitted to its card, not what BEAG does: shown in columns of their own.
-SCHEDULE_FIELDS = ("num_envs", "warmup_envs", "episodes_per_epoch", "updates_per_env_step",
-                   "eval_every", "total_env_steps", "graph.max_nodes", "buffer.capacity_episodes",
-                   "physics", "physics_threads")
-# What configs written before a field existed ran with (run.config_from_dict reads them so
-# for training on; permanent cuts were all there was before Eq. 5's reopening, 3640955).
-LEGACY_VALUES = {"failure_rule": "per_env", "permanent_cut": True}
 
 
 @functools.cache
@@ -572,8 +572,9 @@ def headline_table(runs: list[str], env_name: str = "antmaze-u", min_seeds: int 
         return []
     return [f"### Issue 5's target: {env_name}, fixed goal, 0.9 on 4 of 5 seeds within "
             f"{ISSUE_BUDGET:,} env steps", "",
-            "Each run of 5 seeds at once; \"changed\" lists what it ran differently from "
-            "today's `paper` preset (besides its envs, updates and evaluation schedule). "
+            f"Each run of {min_seeds} or more seeds at once; \"changed\" lists what it ran "
+            "differently from today's `paper` preset (besides its envs, updates and evaluation "
+            "schedule). "
             "Env steps to 0.9: the first evaluation at 0.9 or more, per seed (-: none).", "",
             "| run | card | seeds | env steps per seed run | changed from the paper preset | "
             "envs per seed x updates per env step | evaluated every (epochs) | seeds at 0.9 "
