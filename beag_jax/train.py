@@ -245,6 +245,10 @@ def run_updates(agent, agent_state: AgentState, sample: Callable, key: jax.Array
                 n_updates: int, every: int, target_every: int):
     """`n_updates` TD3 steps on batches `sample(key)`, as one vector step's learning.
 
+    The buffer does not change between them, so all `n_updates` batches are drawn at once
+    before the first step (one batched gather, not one per update in the loop: fewer, larger
+    kernels), from the keys each update would have drawn its own with (the same batches).
+
     TD3's delays are laid out at trace time when every call starts on a known step count
     (`n_updates` a multiple of the block): the actor on the first of every `every` steps and,
     when `target_every` is a multiple of `every` that divides `n_updates`, the Polyak step on
@@ -261,40 +265,45 @@ def run_updates(agent, agent_state: AgentState, sample: Callable, key: jax.Array
     def target_rule(static):
         return True if polyak_always else (static if static_target else None)
 
-    def one(state, key_u, update_actor=None, update_target=None):
-        key_s, key_l = jax.random.split(key_u)
-        return agent.update(state, sample(key_s), key_l, update_actor,
-                            target_rule(update_target), guard=False)
+    def one(state, drawn, update_actor=None, update_target=None):
+        batch, key_l = drawn
+        return agent.update(state, batch, key_l, update_actor, target_rule(update_target),
+                            guard=False)
 
     def mean_of(ms):
         return {k: jnp.mean(jnp.stack([m[k] for m in ms if k in m])) for k in ms[0]}
 
-    def actor_block(state, keys, polyak_last=False):
+    def actor_block(state, drawn, polyak_last=False):
         ms = []
         for j in range(every):
-            state, m = one(state, keys[j], update_actor=j == 0,
+            state, m = one(state, jax.tree.map(lambda x, j=j: x[j], drawn), update_actor=j == 0,
                            update_target=polyak_last and j == every - 1)
             ms.append(m)
         return state, mean_of(ms)
 
-    def target_block(state, keys):
+    def target_block(state, drawn):
         # `target_every / every` actor blocks, the Polyak step in the last one's last update
         # (a scan, so the program holds two actor blocks, not `target_every` updates).
-        keys = keys.reshape(-1, every, *keys.shape[1:])
-        state, m_scan = jax.lax.scan(actor_block, state, keys[:-1])
-        state, m_last = actor_block(state, keys[-1], polyak_last=True)
+        drawn = blocks(drawn, every)
+        state, m_scan = jax.lax.scan(actor_block, state, jax.tree.map(lambda x: x[:-1], drawn))
+        state, m_last = actor_block(state, jax.tree.map(lambda x: x[-1], drawn),
+                                    polyak_last=True)
         return state, jax.tree.map(lambda a, b: (jnp.sum(a) + b) / (a.shape[0] + 1),
                                    m_scan, m_last)
 
+    def blocks(tree, size):  # leading axis (n, ...) -> (n / size, size, ...)
+        return jax.tree.map(lambda x: x.reshape(-1, size, *x.shape[1:]), tree)
+
     if n_updates == 0:
         return agent_state, {}
-    keys = jax.random.split(key, n_updates)
+    key_s, key_l = jnp.moveaxis(jax.vmap(jax.random.split)(jax.random.split(key, n_updates)),
+                                1, 0)
+    drawn = (jax.vmap(sample)(key_s), key_l)
     if block_len > 1:
         body = target_block if static_target else actor_block
-        new, metrics = jax.lax.scan(body, agent_state,
-                                    keys.reshape(-1, block_len, *keys.shape[1:]))
+        new, metrics = jax.lax.scan(body, agent_state, blocks(drawn, block_len))
     else:
-        new, metrics = jax.lax.scan(one, agent_state, keys)
+        new, metrics = jax.lax.scan(one, agent_state, drawn)
     metrics = jax.tree.map(jnp.mean, metrics)
     return keep_if(metrics["train/nonfinite"] == 0, new, agent_state), metrics
 
