@@ -304,7 +304,7 @@ def _report(res):
     else:
         at = "" if ev[0]["epoch"] == res.epochs_done else f" at epoch {ev[0]['epoch']}"
         succ = (f"eval success {sum(r['eval/success'] for r in ev) / len(ev):.2f}{at} "
-                f"(mean over {len(ev)} seeds)")
+                + (f"(mean over {len(ev)} seeds)" if len(ev) > 1 else "(1 seed)"))
     meta = json.load(open(os.path.join(res.run_dir, "config.json")))
     env = make_env(config_from_dict(meta["config"]))
     walls = env.layout.walls_array if hasattr(env, "layout") else None

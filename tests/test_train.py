@@ -552,7 +552,7 @@ def test_cli_train_writes_config_metrics_and_plots(tmp_path, capsys, monkeypatch
            "--config.agent.networks.hidden", "32", "32"]
     res = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
     assert res.returncode == 0, res.stderr[-2000:]
-    assert "eval success" in res.stdout
+    assert "eval success" in res.stdout and "(1 seed)" in res.stdout
     for f in ("config.json", "metrics.csv", "success.png", "graph.png", "attempts.png"):
         assert (out / f).exists(), f
     meta = json.load(open(out / "config.json"))
