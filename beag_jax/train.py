@@ -248,6 +248,7 @@ def run_updates(agent, agent_state: AgentState, sample: Callable, key: jax.Array
     The buffer does not change between them, so all `n_updates` batches are drawn at once
     before the first step (one batched gather, not one per update in the loop: fewer, larger
     kernels), from the keys each update would have drawn its own with (the same batches).
+    They are held together: n_updates x batch_size transitions per seed.
 
     TD3's delays are laid out at trace time when every call starts on a known step count
     (`n_updates` a multiple of the block): the actor on the first of every `every` steps and,
