@@ -146,16 +146,25 @@ def run_sweep(cfg: TrainConfig, out: str, grid: dict[str, list[str]], seeds: lis
     return path
 
 
-def config_differences(there: dict, here: dict, most: int = 4) -> str:
-    """The config.json fields (dotted) whose values differ, as "field there -> here", at most
-    `most` of them: what a refusal should name (e.g. a default changed since the run)."""
+ABSENT = "<absent>"
+
+
+def changed_fields(there: dict, here: dict) -> dict[str, tuple]:
+    """Two config.json-style dicts as dotted fields: {field: (there, here)} for each field
+    whose values differ, sorted, ABSENT where one of them lacks it."""
     from flax.traverse_util import flatten_dict
 
     a, b = flatten_dict(there, sep="."), flatten_dict(here, sep=".")
-    keys = [k for k in sorted(set(a) | set(b)) if a.get(k, "<absent>") != b.get(k, "<absent>")]
-    said = ", ".join(f"{k} {a.get(k, '<absent>')!r} -> {b.get(k, '<absent>')!r}"
-                     for k in keys[:most])
-    return said + (f" and {len(keys) - most} more" if len(keys) > most else "")
+    pairs = {k: (a.get(k, ABSENT), b.get(k, ABSENT)) for k in sorted(set(a) | set(b))}
+    return {k: v for k, v in pairs.items() if v[0] != v[1]}
+
+
+def config_differences(there: dict, here: dict, most: int = 4) -> str:
+    """The config.json fields (dotted) whose values differ, as "field there -> here", at most
+    `most` of them: what a refusal should name (e.g. a default changed since the run)."""
+    changed = changed_fields(there, here)
+    said = ", ".join(f"{k} {a!r} -> {b!r}" for k, (a, b) in list(changed.items())[:most])
+    return said + (f" and {len(changed) - most} more" if len(changed) > most else "")
 
 
 def sweep_run_state(run_dir: str, cfg: TrainConfig, seeds: list[int], hparams: dict,

@@ -524,27 +524,23 @@ def _permanent_cut_text(cfg: dict) -> str:
 
 @functools.cache
 def _paper_preset(env_name: str) -> dict:
-    from flax.traverse_util import flatten_dict
-
     import envs
     from beag_jax.config import get_preset
     from beag_jax.run import config_to_dict
 
     cfg = get_preset("paper", env_name, envs.make(env_name))
     # through JSON, as config.json holds it (tuples become lists)
-    return flatten_dict(json.loads(json.dumps(config_to_dict(cfg))), sep=".")
+    return json.loads(json.dumps(config_to_dict(cfg)))
 
 
 def preset_changes(cfg: dict) -> str:
     """The fields of a run's config.json that differ from today's paper preset, schedule
     fields aside, as "field value"; fields the config predates count as LEGACY_VALUES."""
-    from flax.traverse_util import flatten_dict
+    from beag_jax.sweep import ABSENT, changed_fields
 
-    paper = _paper_preset(cfg["env"])
-    run = {**LEGACY_VALUES, **flatten_dict(cfg, sep=".")}
-    changed = [f"{k} {run[k]}" for k in sorted(paper)
-               if k not in SCHEDULE_FIELDS and k in run and run[k] != paper[k]]
-    return ", ".join(changed) or "none"
+    changed = changed_fields(_paper_preset(cfg["env"]), {**LEGACY_VALUES, **cfg})
+    return ", ".join(f"{k} {ran}" for k, (paper, ran) in changed.items()
+                     if k not in SCHEDULE_FIELDS and ABSENT not in (paper, ran)) or "none"
 
 
 def headline_table(runs: list[str], env_name: str = "antmaze-u", min_seeds: int = 5) -> list[str]:
