@@ -252,6 +252,18 @@ class TrainConfig:
             kw["physics_threads"] = self.physics_threads
         return kw
 
+    def _check_env_settings(self, env) -> None:
+        """The env passed must be the one `env_kwargs` builds: train and config.json would
+        otherwise disagree (a resume rebuilds the env from the config)."""
+        built = env.physics_settings() if hasattr(env, "physics_settings") else {}
+        # physics is always the config's (env_kwargs leaves out its default, 'mjx').
+        for key, wanted in {**self.env_kwargs(), "physics": self.physics}.items():
+            if key in built and built[key] != wanted:
+                raise ValueError(
+                    f"{key}={wanted!r}, but the environment passed was built with "
+                    f"{key}={built[key]!r}: build it from the config (beag_jax.run.make_env) "
+                    f"or set {key} to match")
+
     def validate(self, env) -> None:
         import envs as envs_registry
 
@@ -263,7 +275,7 @@ class TrainConfig:
             raise ValueError(f"env={self.env!r}, but the environment passed is {env.name!r}: "
                              "build it from the config (beag_jax.run.make_env) or name it in "
                              "the config")
-        self.env_kwargs()
+        self._check_env_settings(env)
         if self.goal_setting not in ("fixed", "random"):
             raise ValueError(f"goal_setting={self.goal_setting!r}; allowed: fixed, random")
         for name in ("num_envs", "total_env_steps", "episodes_per_epoch", "eval_episodes",

@@ -217,6 +217,10 @@ class AntMaze(MujocoGoalEnv):
     def action_max(self) -> float:
         return 30.0
 
+    def physics_settings(self) -> dict:
+        return {**super().physics_settings(),
+                "max_geom_pairs": _read_numeric(self.mj_model, "max_geom_pairs")}
+
     def collision_summary(self) -> dict:
         """What MJX will compute each substep: admitted pairs and contacts actually allocated."""
         d = mjx.make_data(self.mjx_model)

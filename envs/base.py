@@ -68,6 +68,14 @@ class GoalEnv(Env, abc.ABC):
     goal_is_obs_prefix: bool = True
     """phi(s) = obs[:K] (ant, point). False for Reacher, where phi is forward kinematics."""
 
+    def physics_settings(self) -> dict:
+        """The constructor keywords that set this env's physics and that a `TrainConfig` can
+        set too (`TrainConfig.env_kwargs`), as the env was built. `TrainConfig.validate`
+        refuses an env whose values differ from the config's, so that a run's config.json
+        describes the physics it trained on. (Episode length and goal setting are the
+        trainer's: it runs `cfg.horizon(env)` steps and draws goals itself.)"""
+        return {}
+
     def _check_goal_setting(self, goal_setting: str) -> None:
         if goal_setting not in GOAL_SETTINGS:
             raise ValueError(f"goal_setting={goal_setting!r}; allowed: {', '.join(GOAL_SETTINGS)}")

@@ -29,7 +29,7 @@ import mujoco
 import numpy as np
 from mujoco import mjx
 
-from envs.base import GoalEnv, batched_like
+from envs.base import INTEGRATORS, GoalEnv, batched_like
 
 # Butcher tableau of classic RK4. Stage i is evaluated at the start state advanced by
 # A[i] times stage i-1's slopes, at time t0 + C[i] dt; the step sums the slopes with weights B.
@@ -166,6 +166,12 @@ class MujocoGoalEnv(GoalEnv):
 
             c_model = mujoco.MjModel.from_xml_string(self.c_xml)
             self._c_step = make_c_step(c_model, self.frame_skip, nthread=physics_threads)
+
+    def physics_settings(self) -> dict:
+        # The integrator as the model has it, not as asked for: the model is what steps.
+        mj_name = mujoco.mjtIntegrator(self.mj_model.opt.integrator).name.removeprefix("mjINT_")
+        integrator = next((i for i in INTEGRATORS if i.upper() == mj_name), mj_name)
+        return {"integrator": integrator, "physics": self.physics}
 
     @property
     def backend(self) -> str:

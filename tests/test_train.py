@@ -241,6 +241,32 @@ def test_a_config_is_refused_with_another_environment():
         make_train(tiny(), envs.make("reacher3d-wall"))
 
 
+@pytest.mark.parametrize("built,cfg_kw", [
+    ({"integrator": "Euler"}, {"integrator": "RK4"}),
+    ({"max_geom_pairs": 6}, {"max_geom_pairs": 4}),
+    ({"physics": "mujoco"}, {"physics": "mjx", "integrator": "RK4"}),
+])
+def test_an_env_built_with_other_physics_than_the_config_is_refused(built, cfg_kw):
+    # config.json must describe the physics a run trained on: a resume rebuilds it from there.
+    env = envs.make("antmaze-u", **built)
+    cfg = dataclasses.replace(get_preset("paper", "antmaze-u", env), **cfg_kw)
+    key = next(iter(built))
+    match = (f"{key}={cfg_kw[key]!r}, but the environment passed was built with "
+             f"{key}={built[key]!r}")
+    with pytest.raises(ValueError, match=re.escape(match)):
+        make_train(cfg, env)
+    # The env's values named in the config are accepted, and so is None (the env's own).
+    dataclasses.replace(cfg, **built).validate(env)
+    if key != "physics":
+        dataclasses.replace(cfg, **{key: None}).validate(env)
+
+
+def test_the_trainer_sets_episode_length_and_goals_whatever_env_it_is_given():
+    # Only physics is compared: the trainer runs cfg.horizon(env) steps and draws its goals.
+    tiny(episode_length=40).validate(envs.make("point-maze-u", max_episode_steps=100,
+                                               goal_setting="random"))
+
+
 @pytest.mark.parametrize("kw,match", [
     ({"max_epochs": 0}, "max_epochs=0"), ({"time_budget_s": -1.0}, "time_budget_s=-1.0"),
     ({"checkpoint_every": 0}, "checkpoint_every=0"), ({"seeds": []}, "seeds=")])
