@@ -38,6 +38,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from flax import struct
+from jax.experimental.compute_on import compute_on
 
 from beag_jax import buffer as B
 from beag_jax import graph as G
@@ -242,7 +243,7 @@ def replan_paths_through_cut_nodes(tracker: Tracker, refined: jax.Array) -> Trac
 
 
 def run_updates(agent, agent_state: AgentState, sample: Callable, key: jax.Array,
-                n_updates: int, every: int, target_every: int):
+                n_updates: int, every: int, target_every: int, stream: int | None = None):
     """`n_updates` TD3 steps on batches `sample(key)`, as one vector step's learning.
 
     The buffer does not change between them, so all `n_updates` batches are drawn at once
@@ -257,7 +258,8 @@ def run_updates(agent, agent_state: AgentState, sample: Callable, key: jax.Array
     Otherwise the traced step-count rules (same result). A non-finite loss in any step
     discards all of them (the agent keeps its state from before) and is reported: one guard
     per call, not per update, since under vmap a guard is a select over every leaf of the
-    state."""
+    state. `stream`: the GPU stream the updates run on (`TrainConfig.learner_stream`); the
+    batches are drawn before, on the default one."""
     polyak_always = target_every == 1  # every update: static, no block needed
     static_target = (not polyak_always and target_every % every == 0
                      and n_updates % target_every == 0)
@@ -300,13 +302,20 @@ def run_updates(agent, agent_state: AgentState, sample: Callable, key: jax.Array
     key_s, key_l = jnp.moveaxis(jax.vmap(jax.random.split)(jax.random.split(key, n_updates)),
                                 1, 0)
     drawn = (jax.vmap(sample)(key_s), key_l)
-    if block_len > 1:
-        body = target_block if static_target else actor_block
-        new, metrics = jax.lax.scan(body, agent_state, blocks(drawn, block_len))
-    else:
-        new, metrics = jax.lax.scan(one, agent_state, drawn)
-    metrics = jax.tree.map(jnp.mean, metrics)
-    return keep_if(metrics["train/nonfinite"] == 0, new, agent_state), metrics
+
+    def steps(agent_state, drawn):
+        if block_len > 1:
+            body = target_block if static_target else actor_block
+            new, metrics = jax.lax.scan(body, agent_state, blocks(drawn, block_len))
+        else:
+            new, metrics = jax.lax.scan(one, agent_state, drawn)
+        metrics = jax.tree.map(jnp.mean, metrics)
+        return keep_if(metrics["train/nonfinite"] == 0, new, agent_state), metrics
+
+    if stream is None:
+        return steps(agent_state, drawn)
+    with compute_on(f"gpu_stream:{stream}"):  # a jitted call is what XLA can put on a stream
+        return jax.jit(steps)(agent_state, drawn)
 
 
 MakeDistanceFn = Callable[[AgentState, G.GraphState, jax.Array], G.DistanceFn]
@@ -463,14 +472,18 @@ def make_train(cfg: TrainConfig, env, make_distance_fn: MakeDistanceFn | None = 
         )
         return tracker, reached, timeout
 
-    def learn(ts: TrainState, key, written):
+    def learn(ts: TrainState, key, written) -> tuple[AgentState, dict]:
         def sample(key_s):
             return B.sample(cfg.buffer, ts.buffer, key_s, cfg.batch_size, env.reward_threshold,
                             written)
 
-        agent_state, metrics = run_updates(agent, ts.agent, sample, key, n_updates, every,
-                                           target_every)
-        return ts.replace(agent=agent_state), metrics
+        return run_updates(agent, ts.agent, sample, key, n_updates, every, target_every,
+                           1 if cfg.learner_stream else None)
+
+    # Learning reads finished episodes only unless buffer.sample_running: it then needs
+    # nothing of this step's physics, and is issued first, so that the two are independent in
+    # the program (the same numbers either way) and a GPU can run them side by side.
+    learn_before_physics = not cfg.buffer.sample_running
 
     def train_step(carry, t):
         ts, env_state, tracker = carry
@@ -481,6 +494,8 @@ def make_train(cfg: TrainConfig, env, make_distance_fn: MakeDistanceFn | None = 
         ts = request_refinement(ts, requests)
         target, node, on_node = current_target(tracker)
         action = agent.act(ts.agent.actor, env_state.obs, target, key_act, True)
+        if learn_before_physics:
+            agent_state, metrics = learn(ts, key_learn, 0)
         next_state = jax.vmap(env_step)(env_state, action)
         achieved = next_state.info["achieved_goal"]
         buf = B.add_step(ts.buffer, t, action, target, next_state.obs, achieved)
@@ -507,7 +522,9 @@ def make_train(cfg: TrainConfig, env, make_distance_fn: MakeDistanceFn | None = 
             buffer=buf, graph=graph, node_obs=node_obs, visits=visits,
             env_steps=ts.env_steps + e,
         )
-        ts, metrics = learn(ts, key_learn, t + 1)  # steps 0..t of this episode are stored
+        if not learn_before_physics:  # steps 0..t of this episode are stored
+            agent_state, metrics = learn(ts, key_learn, t + 1)
+        ts = ts.replace(agent=agent_state)
         dist = jnp.linalg.norm(achieved - next_state.info["goal"], axis=-1)
         # How far the timed-out chases ended from their waypoints: near (about the reach
         # radius) means waypoints nearly reached, far means agents stuck or lost.

@@ -90,6 +90,8 @@ def main():
     ap.add_argument("--integrator", default=None, help="TrainConfig.integrator (None: RK4)")
     ap.add_argument("--physics", default="mjx", choices=["mjx", "mujoco"],
                     help="TrainConfig.physics (mujoco: C MuJoCo through a callback)")
+    ap.add_argument("--learner-stream", action="store_true",
+                    help="TrainConfig.learner_stream (GPU: the updates on a second stream)")
     ap.add_argument("--out", default=None)
     a = ap.parse_args()
     env = envs.make(a.env)
@@ -100,7 +102,7 @@ def main():
         episode_length=a.episode_length, tau_t=min(base.tau_t, t_len - 1),
         updates_per_env_step=a.updates_per_env_step, batch_size=a.batch,
         buffer=dataclasses.replace(base.buffer, capacity_episodes=max(4 * a.num_envs, 64)),
-        integrator=a.integrator, physics=a.physics,
+        integrator=a.integrator, physics=a.physics, learner_stream=a.learner_stream,
     )
     env = make_env(cfg)
     rows = []
@@ -110,6 +112,7 @@ def main():
         total = steps * s
         fields = dict(env=a.env, preset=a.preset, seeds=s, num_envs=a.num_envs,
                       integrator=a.integrator or "env default", physics=a.physics,
+                      learner_stream=a.learner_stream,
                       updates_per_env_step=a.updates_per_env_step, batch=a.batch,
                       env_steps_timed=total, jit_s=round(comp, 2), run_s=round(run, 3),
                       env_steps_per_s=round(total / run, 1), peak_bytes=peak_bytes(),
