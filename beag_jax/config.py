@@ -136,11 +136,12 @@ class TrainConfig:
     """Gradient steps per env step (released: 1); per vector step: round(num_envs x this)."""
     batch_size: int = 1024
     learner_stream: bool = False
-    """GPU only: run each vector step's gradient steps on a second CUDA stream (JAX's
-    `compute_on('gpu_stream:1')`), beside the physics of the same step. The updates read only
+    """GPU only: run each vector step's gradient steps on a second CUDA stream, beside the
+    physics of the same step (JAX's compute_on with 'gpu_stream:1'). The updates read only
     finished episodes (needs buffer.sample_running False), so the loop issues them before the
-    step's physics and neither waits for the other; the arithmetic is the same as on one
-    stream. Not the default until measured on a GPU (benchmarks/device/README.md)."""
+    step's physics and neither waits for the other. The same updates, compiled as a call of
+    their own (float rounding may differ). Not the default until measured on a GPU
+    (docs/planner_and_loop.md, 'The learner')."""
     graph: GraphConfig = GraphConfig()
     planner: PlannerConfig = PlannerConfig(direct_radius=4.0)
     agent: AgentConfig = AgentConfig()
