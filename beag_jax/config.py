@@ -140,8 +140,8 @@ class TrainConfig:
     physics of the same step (JAX's compute_on with 'gpu_stream:1'). The updates read only
     finished episodes (needs buffer.sample_running False), so the loop issues them before the
     step's physics and neither waits for the other. The same updates, compiled as a call of
-    their own (float rounding may differ). Not the default until measured on a GPU
-    (docs/planner_and_loop.md, 'The learner')."""
+    their own (float rounding may differ). Not the default until measured on a GPU: see
+    docs/planner_and_loop.md, 'The learner'."""
     graph: GraphConfig = GraphConfig()
     planner: PlannerConfig = PlannerConfig(direct_radius=4.0)
     agent: AgentConfig = AgentConfig()
