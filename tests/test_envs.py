@@ -389,19 +389,24 @@ def test_ant_torso_never_enters_a_wall(ant_rk4, ant_euler, integrator, key):
     if integrator == "Euler":
         roll = ant_euler[1]
     s = reset(jax.random.split(key, ANTS))
-    # Shoot the ant at the walls: a torso velocity of 6 units/s in 16 directions.
+    # Shoot the ant at the walls: a torso velocity of 12 units/s in 16 directions. (At 6
+    # units/s most ants stopped 0.4-2.8 units short of every wall on this project's CPU.)
     ang = jnp.linspace(0, 2 * np.pi, ANTS, endpoint=False)
-    qvel = s.pipeline_state.qvel.at[:, 0].set(6 * jnp.cos(ang)).at[:, 1].set(6 * jnp.sin(ang))
+    qvel = s.pipeline_state.qvel.at[:, 0].set(12 * jnp.cos(ang)).at[:, 1].set(12 * jnp.sin(ang))
     s = s.replace(pipeline_state=s.pipeline_state.replace(qvel=qvel))
     actions = np.random.default_rng(1).uniform(-30, 30, (4 * CHUNK, ANTS, 8)).astype(np.float32)
-    _, xy = _roll(roll, s, actions)
-    xy = xy.reshape(-1, 2)
+    _, xy = _roll(roll, s, actions)  # (T, ANTS, 2)
     assert np.all(np.isfinite(xy))
     w = LAYOUTS["u"].walls_array
-    inside = ((xy[:, None, 0] > w[:, 0] + 0.05) & (xy[:, None, 0] < w[:, 1] - 0.05)
-              & (xy[:, None, 1] > w[:, 2] + 0.05) & (xy[:, None, 1] < w[:, 3] - 0.05))
+    inside = ((xy[..., None, 0] > w[:, 0] + 0.05) & (xy[..., None, 0] < w[:, 1] - 0.05)
+              & (xy[..., None, 1] > w[:, 2] + 0.05) & (xy[..., None, 1] < w[:, 3] - 0.05))
     assert not inside.any()
-    assert np.abs(xy).max() > 4.0  # they did travel far enough to meet walls
+    # They did meet the walls: the torso (radius 0.25) came within 0.5 of a wall's face for
+    # most ants (measured: 14 and 13 of 16, RK4 and Euler, closest 0.23-0.25).
+    out_x = np.maximum(np.maximum(w[:, 0] - xy[..., None, 0], xy[..., None, 0] - w[:, 1]), 0)
+    out_y = np.maximum(np.maximum(w[:, 2] - xy[..., None, 1], xy[..., None, 1] - w[:, 3]), 0)
+    closest = np.hypot(out_x, out_y).min(axis=(0, 2))  # per ant, over steps and walls
+    assert (closest < 0.5).sum() >= ANTS // 2, closest
 
 
 def test_euler_option_keeps_the_ants_gait_close_to_rk4(ant_rk4, ant_euler):
