@@ -401,12 +401,10 @@ def test_ant_torso_never_enters_a_wall(ant_rk4, ant_euler, integrator, key):
     inside = ((xy[..., None, 0] > w[:, 0] + 0.05) & (xy[..., None, 0] < w[:, 1] - 0.05)
               & (xy[..., None, 1] > w[:, 2] + 0.05) & (xy[..., None, 1] < w[:, 3] - 0.05))
     assert not inside.any()
-    # They did meet the walls: the torso (radius 0.25) came within 0.5 of a wall's face for
-    # most ants (measured: 14 and 13 of 16, RK4 and Euler, closest 0.23-0.25).
-    out_x = np.maximum(np.maximum(w[:, 0] - xy[..., None, 0], xy[..., None, 0] - w[:, 1]), 0)
-    out_y = np.maximum(np.maximum(w[:, 2] - xy[..., None, 1], xy[..., None, 1] - w[:, 3]), 0)
-    closest = np.hypot(out_x, out_y).min(axis=(0, 2))  # per ant, over steps and walls
-    assert (closest < 0.5).sum() >= ANTS // 2, closest
+    # They did meet the walls: the torso (radius 0.25) came within 0.5 of a wall for most ants
+    # (measured: 14 and 13 of 16, RK4 and Euler, closest 0.23-0.25; at 6 units/s, 1 of 16).
+    met_wall = ~LAYOUTS["u"].free_space(xy, margin=0.5).all(axis=0)  # per ant, over steps
+    assert met_wall.sum() >= ANTS // 2, met_wall
 
 
 def test_euler_option_keeps_the_ants_gait_close_to_rk4(ant_rk4, ant_euler):
