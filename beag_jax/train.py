@@ -31,6 +31,7 @@ structure, and the conditional ones (a search, a refinement) go through `skip_un
 
 from __future__ import annotations
 
+import inspect
 from collections.abc import Callable
 from typing import NamedTuple
 
@@ -38,7 +39,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from flax import struct
-from jax.experimental.compute_on import compute_on
+from jax.experimental import compute_on as _compute_on
 
 from beag_jax import buffer as B
 from beag_jax import graph as G
@@ -314,8 +315,26 @@ def run_updates(agent, agent_state: AgentState, sample: Callable, key: jax.Array
 
     if stream is None:
         return steps(agent_state, drawn)
-    with compute_on(f"gpu_stream:{stream}"):  # a jitted call is what XLA can put on a stream
-        return jax.jit(steps)(agent_state, drawn)
+    return on_gpu_stream(steps, stream)(agent_state, drawn)
+
+
+def on_gpu_stream(f: Callable, stream: int) -> Callable:
+    """`f` as one call that XLA runs on GPU stream `stream` (JAX's compute_on), so that it
+    may overlap the work of the default stream that does not depend on it.
+
+    JAX changed this API: up to 0.10 `compute_on(type)` is a context manager under which a
+    jitted call is annotated; from 0.11 `compute_on(f, compute_type=..., out_memory_spaces=...)`
+    wraps the function itself (and the context manager form raises a TypeError). The CPU set
+    of pyproject.toml pins the first, the GPU image's 0.11.2 the second."""
+    compute_type = f"gpu_stream:{stream}"
+    if "out_memory_spaces" in inspect.signature(_compute_on.compute_on).parameters:
+        return _compute_on.compute_on(f, compute_type=compute_type,
+                                      out_memory_spaces=jax.memory.Space.Device)
+
+    def wrapped(*args):
+        with _compute_on.compute_on(compute_type):
+            return jax.jit(f)(*args)
+    return wrapped
 
 
 MakeDistanceFn = Callable[[AgentState, G.GraphState, jax.Array], G.DistanceFn]
