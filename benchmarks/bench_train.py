@@ -92,8 +92,14 @@ def main():
                     help="TrainConfig.physics (mujoco: C MuJoCo through a callback)")
     ap.add_argument("--learner-stream", action="store_true",
                     help="TrainConfig.learner_stream (GPU: the updates on a second stream)")
+    ap.add_argument("--no-eval", action="store_true",
+                    help="leave out the evaluation's own compile and run (its share); saves "
+                         "a compile in a time-boxed call (the epoch still evaluates)")
     ap.add_argument("--out", default=None)
     a = ap.parse_args()
+    if a.ablate and a.no_eval:
+        ap.error("--ablate needs the evaluation's time (its shares subtract it): "
+                 "leave out --no-eval")
     env = envs.make(a.env)
     base = get_preset(a.preset, a.env, env)
     t_len = a.episode_length or env.max_episode_steps
@@ -108,7 +114,8 @@ def main():
     rows = []
     for s in a.seeds:
         state = initial_state(cfg, env, s)
-        comp, run, steps, eval_comp, eval_run = epoch_time(cfg, env, state, with_eval=True)
+        comp, run, steps, *ev = epoch_time(cfg, env, state, with_eval=not a.no_eval)
+        eval_comp, eval_run = ev or (None, None)
         total = steps * s
         fields = dict(env=a.env, preset=a.preset, seeds=s, num_envs=a.num_envs,
                       integrator=a.integrator or "env default", physics=a.physics,
@@ -116,8 +123,9 @@ def main():
                       updates_per_env_step=a.updates_per_env_step, batch=a.batch,
                       env_steps_timed=total, jit_s=round(comp, 2), run_s=round(run, 3),
                       env_steps_per_s=round(total / run, 1), peak_bytes=peak_bytes(),
-                      eval_jit_s=round(eval_comp, 2), eval_run_s=round(eval_run, 3),
-                      share_eval=round(eval_run / run, 3))
+                      **({} if a.no_eval else dict(eval_jit_s=round(eval_comp, 2),
+                                                   eval_run_s=round(eval_run, 3),
+                                                   share_eval=round(eval_run / run, 3))))
         rows.append(row("train_epoch", **fields))
         emit(rows[-1:], a.out)  # before the ablations, which may not fit a time box
         if a.ablate:
