@@ -10,7 +10,6 @@ from __future__ import annotations
 import dataclasses
 import math
 
-import jax
 import numpy as np
 
 from beag_jax.agent import AgentConfig
@@ -135,13 +134,6 @@ class TrainConfig:
     updates_per_env_step: float = 1.0
     """Gradient steps per env step (released: 1); per vector step: round(num_envs x this)."""
     batch_size: int = 1024
-    learner_stream: bool = False
-    """GPU only: run each vector step's gradient steps on a second CUDA stream, beside the
-    physics of the same step (JAX's compute_on with 'gpu_stream:1'). The updates read only
-    finished episodes (needs buffer.sample_running False), so the loop issues them before the
-    step's physics and neither waits for the other. The same updates, compiled as a call of
-    their own (float rounding may differ). Not the default until measured on a GPU: see
-    docs/planner_and_loop.md, 'The learner'."""
     graph: GraphConfig = GraphConfig()
     planner: PlannerConfig = PlannerConfig(direct_radius=4.0)
     agent: AgentConfig = AgentConfig()
@@ -322,16 +314,6 @@ class TrainConfig:
         if self.failure_rule not in FAILURE_RULES:
             raise ValueError(f"failure_rule={self.failure_rule!r}; "
                              f"allowed: {', '.join(FAILURE_RULES)}")
-        if not isinstance(self.learner_stream, bool):
-            raise ValueError(f"learner_stream={self.learner_stream!r}; must be True or False")
-        if self.learner_stream:
-            if self.buffer.sample_running:
-                raise ValueError("learner_stream=True with buffer.sample_running=True: the "
-                                 "updates would read this step's transition, so they wait "
-                                 "for its physics; set one of them False")
-            if jax.default_backend() != "gpu":
-                raise ValueError(f"learner_stream=True needs a GPU; this process runs on "
-                                 f"{jax.default_backend()!r}: leave it False")
         if self.updates_per_env_step < 0:
             raise ValueError(f"updates_per_env_step={self.updates_per_env_step}; must be >= 0")
         if not self.constant_weight > 0:

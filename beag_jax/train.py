@@ -31,7 +31,6 @@ structure, and the conditional ones (a search, a refinement) go through `skip_un
 
 from __future__ import annotations
 
-import inspect
 from collections.abc import Callable
 from typing import NamedTuple
 
@@ -39,7 +38,6 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from flax import struct
-from jax.experimental import compute_on as _compute_on
 
 from beag_jax import buffer as B
 from beag_jax import graph as G
@@ -244,7 +242,7 @@ def replan_paths_through_cut_nodes(tracker: Tracker, refined: jax.Array) -> Trac
 
 
 def run_updates(agent, agent_state: AgentState, sample: Callable, key: jax.Array,
-                n_updates: int, every: int, target_every: int, stream: int | None = None):
+                n_updates: int, every: int, target_every: int):
     """`n_updates` TD3 steps on batches `sample(key)`, as one vector step's learning.
 
     The buffer does not change between them, so all `n_updates` batches are drawn at once
@@ -259,8 +257,7 @@ def run_updates(agent, agent_state: AgentState, sample: Callable, key: jax.Array
     Otherwise the traced step-count rules (same result). A non-finite loss in any step
     discards all of them (the agent keeps its state from before) and is reported: one guard
     per call, not per update, since under vmap a guard is a select over every leaf of the
-    state. `stream`: the GPU stream the updates run on (`TrainConfig.learner_stream`); the
-    batches are drawn before, on the default one."""
+    state."""
     polyak_always = target_every == 1  # every update: static, no block needed
     static_target = (not polyak_always and target_every % every == 0
                      and n_updates % target_every == 0)
@@ -303,38 +300,13 @@ def run_updates(agent, agent_state: AgentState, sample: Callable, key: jax.Array
     key_s, key_l = jnp.moveaxis(jax.vmap(jax.random.split)(jax.random.split(key, n_updates)),
                                 1, 0)
     drawn = (jax.vmap(sample)(key_s), key_l)
-
-    def steps(agent_state, drawn):
-        if block_len > 1:
-            body = target_block if static_target else actor_block
-            new, metrics = jax.lax.scan(body, agent_state, blocks(drawn, block_len))
-        else:
-            new, metrics = jax.lax.scan(one, agent_state, drawn)
-        metrics = jax.tree.map(jnp.mean, metrics)
-        return keep_if(metrics["train/nonfinite"] == 0, new, agent_state), metrics
-
-    if stream is None:
-        return steps(agent_state, drawn)
-    return on_gpu_stream(steps, stream)(agent_state, drawn)
-
-
-def on_gpu_stream(f: Callable, stream: int) -> Callable:
-    """`f` as one call that XLA runs on GPU stream `stream` (JAX's compute_on), so that it
-    may overlap the work of the default stream that does not depend on it.
-
-    JAX changed this API: up to 0.10 `compute_on(type)` is a context manager under which a
-    jitted call is annotated; from 0.11 `compute_on(f, compute_type=..., out_memory_spaces=...)`
-    wraps the function itself (and the context manager form raises a TypeError). The CPU set
-    of pyproject.toml pins the first, the GPU image's 0.11.2 the second."""
-    compute_type = f"gpu_stream:{stream}"
-    if "out_memory_spaces" in inspect.signature(_compute_on.compute_on).parameters:
-        return _compute_on.compute_on(f, compute_type=compute_type,
-                                      out_memory_spaces=jax.memory.Space.Device)
-
-    def wrapped(*args):
-        with _compute_on.compute_on(compute_type):
-            return jax.jit(f)(*args)
-    return wrapped
+    if block_len > 1:
+        body = target_block if static_target else actor_block
+        new, metrics = jax.lax.scan(body, agent_state, blocks(drawn, block_len))
+    else:
+        new, metrics = jax.lax.scan(one, agent_state, drawn)
+    metrics = jax.tree.map(jnp.mean, metrics)
+    return keep_if(metrics["train/nonfinite"] == 0, new, agent_state), metrics
 
 
 MakeDistanceFn = Callable[[AgentState, G.GraphState, jax.Array], G.DistanceFn]
@@ -496,12 +468,13 @@ def make_train(cfg: TrainConfig, env, make_distance_fn: MakeDistanceFn | None = 
             return B.sample(cfg.buffer, ts.buffer, key_s, cfg.batch_size, env.reward_threshold,
                             written)
 
-        return run_updates(agent, ts.agent, sample, key, n_updates, every, target_every,
-                           1 if cfg.learner_stream else None)
+        return run_updates(agent, ts.agent, sample, key, n_updates, every, target_every)
 
     # Learning reads finished episodes only unless buffer.sample_running: it then needs
     # nothing of this step's physics, and is issued first, so that the two are independent in
-    # the program (the same numbers either way) and a GPU can run them side by side.
+    # the program (the same numbers either way). On an H200 it did not speed the 8-seed epoch
+    # (docs/planner_and_loop.md, 'The learner'), nor could the updates run on a stream of their
+    # own: XLA refuses stream-annotated calls inside the epoch's while loop.
     learn_before_physics = not cfg.buffer.sample_running
 
     def train_step(carry, t):

@@ -90,8 +90,6 @@ def main():
     ap.add_argument("--integrator", default=None, help="TrainConfig.integrator (None: RK4)")
     ap.add_argument("--physics", default="mjx", choices=["mjx", "mujoco"],
                     help="TrainConfig.physics (mujoco: C MuJoCo through a callback)")
-    ap.add_argument("--learner-stream", action="store_true",
-                    help="TrainConfig.learner_stream (GPU: the updates on a second stream)")
     ap.add_argument("--no-eval", action="store_true",
                     help="leave out the evaluation's own compile and run (its share); saves "
                          "a compile in a time-boxed call (the epoch still evaluates)")
@@ -108,7 +106,7 @@ def main():
         episode_length=a.episode_length, tau_t=min(base.tau_t, t_len - 1),
         updates_per_env_step=a.updates_per_env_step, batch_size=a.batch,
         buffer=dataclasses.replace(base.buffer, capacity_episodes=max(4 * a.num_envs, 64)),
-        integrator=a.integrator, physics=a.physics, learner_stream=a.learner_stream,
+        integrator=a.integrator, physics=a.physics,
     )
     env = make_env(cfg)
     rows = []
@@ -119,7 +117,6 @@ def main():
         total = steps * s
         fields = dict(env=a.env, preset=a.preset, seeds=s, num_envs=a.num_envs,
                       integrator=a.integrator or "env default", physics=a.physics,
-                      learner_stream=a.learner_stream,
                       updates_per_env_step=a.updates_per_env_step, batch=a.batch,
                       env_steps_timed=total, jit_s=round(comp, 2), run_s=round(run, 3),
                       env_steps_per_s=round(total / run, 1), peak_bytes=peak_bytes(),

@@ -106,13 +106,11 @@ def test_vmap_over_seeds_equals_single_seed_and_is_deterministic(compiled):
         np.testing.assert_array_equal(m2[k], again[k])  # bitwise for a fixed key
 
 
-@pytest.mark.parametrize("n_updates,target_every,stream", [
-    (10, 10, None), (4, 10, None), (3, 10, None), (4, 1, None), (10, 10, 1)])
-def test_static_update_schedules_equal_the_traced_rules(n_updates, target_every, stream):
+@pytest.mark.parametrize("n_updates,target_every", [(10, 10), (4, 10), (3, 10), (4, 1)])
+def test_static_update_schedules_equal_the_traced_rules(n_updates, target_every):
     """run_updates' layouts (10: actor and Polyak delays static; 4: the actor's; 3: traced;
     Polyak every update: static) give, over two vector steps, the parameters of plain TD3
-    steps with the traced rules; on a stream of their own too (a CPU ignores the stream, but
-    the steps are compiled as a call of their own)."""
+    steps with the traced rules."""
     from beag_jax.agent import make_agent
     from beag_jax.losses import Transition
     from beag_jax.train import run_updates
@@ -127,8 +125,7 @@ def test_static_update_schedules_equal_the_traced_rules(n_updates, target_every,
                           -(rows[:, 0] > 0).astype(jnp.float32))
 
     state = ref = agent.init(jax.random.key(0))
-    fast = jax.jit(lambda s, k: run_updates(agent, s, sample, k, n_updates, 2, target_every,
-                                            stream))
+    fast = jax.jit(lambda s, k: run_updates(agent, s, sample, k, n_updates, 2, target_every))
     step = jax.jit(agent.update)
     for key in jax.random.split(jax.random.key(2), 2):
         state, m = fast(state, key)
@@ -141,7 +138,7 @@ def test_static_update_schedules_equal_the_traced_rules(n_updates, target_every,
         np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6)
     poisoned = jax.jit(lambda s, k: run_updates(
         agent, s, lambda k_: sample(k_)._replace(reward=jnp.full(32, jnp.nan)), k, n_updates,
-        2, target_every, stream))
+        2, target_every))
     same, m = poisoned(state, jax.random.key(3))
     assert float(m["train/nonfinite"]) == 1.0
     for a, b in zip(jax.tree.leaves(state), jax.tree.leaves(same), strict=True):
@@ -197,27 +194,11 @@ def test_evaluation_does_not_change_training_state(compiled):
     ({"replan_after_refinement": 1}, "replan_after_refinement=1"),
     ({"refine_choice": "nearest"}, "refine_choice='nearest'; allowed"),
     ({"refine_choice": "on_path", "refine_trigger": "released"}, "needs refine_trigger='path'"),
-    ({"learner_stream": 1}, "learner_stream=1; must be True or False"),
-    ({"learner_stream": True}, "learner_stream=True needs a GPU; this process runs on 'cpu'"),
-    ({"learner_stream": True, "buffer": BufferConfig(capacity_episodes=16, sample_running=True)},
-     "learner_stream=True with buffer.sample_running=True"),
 ])
 def test_bad_configs_are_refused_before_compiling(kw, field):
     cfg = tiny(**kw)
     with pytest.raises(ValueError, match=field):
         make_train(cfg, envs.make("point-maze-u", max_episode_steps=40))
-
-
-def test_the_learner_stream_puts_the_updates_on_a_gpu_stream_of_their_own(monkeypatch):
-    """With learner_stream the epoch's updates are annotated for GPU stream 1 (XLA runs the
-    annotated call there on a GPU); without it nothing is."""
-    monkeypatch.setattr(jax, "default_backend", lambda: "gpu")  # lowering only: no GPU needed
-    env = envs.make("point-maze-u", max_episode_steps=40)
-    for stream in (False, True):
-        tr = make_train(tiny(learner_stream=stream), env)
-        state = jax.eval_shape(tr.init, jax.random.key(0))
-        text = jax.jit(tr.epoch).lower(state).as_text()
-        assert ('_xla_stream_annotation = "1"' in text) == stream
 
 
 @pytest.mark.parametrize("episodes,num_envs,run", [(15, 8, 8), (16, 8, 16), (3, 8, 8),

@@ -16,13 +16,11 @@
 # REFINE_CHOICE (default any) which cut node Algorithm 6 refines (on_path: _on_path),
 # GRID_ORIGIN (default: the goal box's lower corner, Algorithm 4) the grid's first coordinate
 # per axis, space-separated ("-2 -2": half an interval off the walls; the name gets
-# _originm2_m2), LEARNER_STREAM=1 the updates on a GPU stream of their own
-# (TrainConfig.learner_stream; the name gets _stream). Into $OUT/<run name>.tar.gz.
+# _originm2_m2). Into $OUT/<run name>.tar.gz.
 name=$(bash benchmarks/device/gpu_run_name.sh)
 bash experiments/gpu_train_resumable.sh "$name" antmaze-u "${BUDGET_S:-480}" \
   --seeds 5 --base-seed "${BASE_SEED:-0}" --config.num-envs 128 \
   --config.updates-per-env-step "${UPE:-0.5}" --config.episodes-per-epoch 128 \
   --config.eval-every "${EVAL_EVERY:-2}" --config.failure-rule "${FAILURE_RULE:-per_step}" \
   --config.refine-choice "${REFINE_CHOICE:-any}" ${INTEGRATOR:+--config.integrator "$INTEGRATOR"} \
-  ${GRID_ORIGIN:+--config.graph.grid-origin $GRID_ORIGIN} \
-  ${LEARNER_STREAM:+--config.learner-stream}
+  ${GRID_ORIGIN:+--config.graph.grid-origin $GRID_ORIGIN}

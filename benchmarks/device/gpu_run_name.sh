@@ -6,8 +6,7 @@
 # box's lower corner): antmaze_u_1m at the defaults; otherwise _upe<UPE> (a dot becomes "p":
 # UPE=0.25 gives _upe0p25), _base<BASE_SEED>, _<FAILURE_RULE>, _<PRESET> (a dash becomes
 # "_"), _<INTEGRATOR> (lower case), _<REFINE_CHOICE> and _origin<GRID_ORIGIN> (spaces become
-# "_", a minus "m": GRID_ORIGIN="-2 -2" gives _originm2_m2) and _stream (LEARNER_STREAM set)
-# are appended.
+# "_", a minus "m": GRID_ORIGIN="-2 -2" gives _originm2_m2) are appended.
 upe=${UPE:-0.5}
 name=antmaze_u_1m
 [ "$upe" != 0.5 ] && name="${name}_upe${upe//./p}"
@@ -17,5 +16,4 @@ name=antmaze_u_1m
 [ -n "${INTEGRATOR:-}" ] && name="${name}_${INTEGRATOR,,}"
 [ "${REFINE_CHOICE:-any}" != any ] && name="${name}_${REFINE_CHOICE}"
 if [ -n "${GRID_ORIGIN:-}" ]; then o=${GRID_ORIGIN// /_}; name="${name}_origin${o//-/m}"; fi
-[ -n "${LEARNER_STREAM:-}" ] && name="${name}_stream"
 echo "$name"
