@@ -84,3 +84,37 @@ def test_a_missing_section_is_caught(tmp_path):
     assert (m[1], m[2], m[3]) == ("options.md", "'", "Which node is refined")
     m = POINTER.search('`docs/planner_and_loop.md`, "Start-up". More')
     assert (m[1], m[3]) == ("planner_and_loop.md", "Start-up")
+
+
+CONFIG_FLAG = re.compile(r"--config\.([a-z0-9_.-]+[a-z0-9])")
+
+
+def _config_field(path: str) -> bool:
+    """Does `graph.grid-origin` name a field of TrainConfig (through its nested configs)?"""
+    import dataclasses
+
+    from beag_jax.config import TrainConfig
+
+    obj = TrainConfig()
+    for part in path.replace("-", "_").split("."):
+        if not (dataclasses.is_dataclass(obj)
+                and part in {f.name for f in dataclasses.fields(obj)}):
+            return False
+        obj = getattr(obj, part)
+    return True
+
+
+def test_config_flags_in_scripts_and_docs_are_fields():
+    """Every `--config.FIELD` that a script, the README or the docs pass names a TrainConfig
+    field: a renamed or removed option breaks here, not in a device call (session 43's
+    scripts still passed --config.learner-stream after the option had gone)."""
+    files = (glob.glob(os.path.join(ROOT, "benchmarks/device/*.sh"))
+             + glob.glob(os.path.join(ROOT, "experiments/*.sh"))
+             + glob.glob(os.path.join(ROOT, "experiments/*.py"))
+             + glob.glob(os.path.join(ROOT, "docs/*.md")) + [os.path.join(ROOT, "README.md")])
+    named = {(os.path.relpath(f, ROOT), m[1]) for f in files
+             for m in CONFIG_FLAG.finditer(open(f).read())}
+    assert len(named) >= 10, named  # the scan itself works
+    assert _config_field("graph.grid-origin") and not _config_field("learner-stream")
+    bad = sorted(f"{src}: --config.{flag}" for src, flag in named if not _config_field(flag))
+    assert not bad, "\n".join(bad)
