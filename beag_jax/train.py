@@ -470,13 +470,6 @@ def make_train(cfg: TrainConfig, env, make_distance_fn: MakeDistanceFn | None = 
 
         return run_updates(agent, ts.agent, sample, key, n_updates, every, target_every)
 
-    # Learning reads finished episodes only unless buffer.sample_running: it then needs
-    # nothing of this step's physics, and is issued first, so that the two are independent in
-    # the program (the same numbers either way). On an H200 it did not speed the 8-seed epoch
-    # (docs/planner_and_loop.md, 'The learner'), nor could the updates run on a stream of their
-    # own: XLA refuses stream-annotated calls inside the epoch's while loop.
-    learn_before_physics = not cfg.buffer.sample_running
-
     def train_step(carry, t):
         ts, env_state, tracker = carry
         key, key_act, key_learn = jax.random.split(ts.key, 3)
@@ -486,8 +479,6 @@ def make_train(cfg: TrainConfig, env, make_distance_fn: MakeDistanceFn | None = 
         ts = request_refinement(ts, requests)
         target, node, on_node = current_target(tracker)
         action = agent.act(ts.agent.actor, env_state.obs, target, key_act, True)
-        if learn_before_physics:
-            agent_state, metrics = learn(ts, key_learn, 0)
         next_state = jax.vmap(env_step)(env_state, action)
         achieved = next_state.info["achieved_goal"]
         buf = B.add_step(ts.buffer, t, action, target, next_state.obs, achieved)
@@ -514,8 +505,7 @@ def make_train(cfg: TrainConfig, env, make_distance_fn: MakeDistanceFn | None = 
             buffer=buf, graph=graph, node_obs=node_obs, visits=visits,
             env_steps=ts.env_steps + e,
         )
-        if not learn_before_physics:  # steps 0..t of this episode are stored
-            agent_state, metrics = learn(ts, key_learn, t + 1)
+        agent_state, metrics = learn(ts, key_learn, t + 1)  # steps 0..t of this episode stored
         ts = ts.replace(agent=agent_state)
         dist = jnp.linalg.norm(achieved - next_state.info["goal"], axis=-1)
         # How far the timed-out chases ended from their waypoints: near (about the reach
