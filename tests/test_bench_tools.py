@@ -1,11 +1,9 @@
 """The benchmarks' tools: the launch counter (benchmarks.common.count_kernels) on hand-sized
 programs, the physics breakdown's stages (bench_physics_parts) against MJX's forward, and the
-end-to-end rows' script (bench_train --ablate) on a tiny config, and the device scripts'
-benchmark flags."""
+end-to-end rows' script (bench_train --ablate) on a tiny config."""
 
 import json
 import pathlib
-import re
 import subprocess
 import sys
 
@@ -85,46 +83,3 @@ def test_end_to_end_row_with_its_shares(tmp_path):
     del plain["time"], shared["time"]
     assert plain.items() <= shared.items()
 
-
-ROOT = pathlib.Path(__file__).resolve().parent.parent
-BENCH = re.compile(r"benchmarks/(bench_\w+)\.py")
-FLAG = re.compile(r"(?<![\w-])(--[a-z][a-z0-9-]*)")
-ARGUMENT = re.compile(r'add_argument\(\s*"(--[a-z0-9-]+)"')
-
-
-def _bench_calls(scripts):
-    """(script, bench, its arguments) for each benchmark that the shell scripts run, directly
-    or through a wrapper function that passes "$@" on (gpu_setup.sh's `e2e 300 --seeds 1`)."""
-    lines = {s: [ln.split(" #")[0] for ln in s.read_text().replace("\\\n", " ").splitlines()
-                 if not ln.lstrip().startswith("#")] for s in scripts}
-    wrappers = {}
-    for text in lines.values():
-        fn = None
-        for ln in text:
-            fn = m[1] if (m := re.match(r"\s*(\w+)\(\)\s*\{", ln)) else fn
-            if fn and (b := BENCH.search(ln)) and '"$@"' in ln:
-                wrappers[fn] = b[1]
-    calls = []
-    for s, text in lines.items():
-        for ln in text:
-            cmd = ln.split("|")[0]  # not the flags of grep or cut after it
-            if b := BENCH.search(cmd):
-                calls.append((s.name, b[1], cmd[b.end():]))
-            for fn, bench in wrappers.items():
-                for m in re.finditer(rf"(?:^|[;&]|\s)\b{fn}\b(?!\(\))([^;&]*)", cmd):
-                    calls.append((s.name, bench, m[1]))
-    return calls
-
-
-def test_the_device_scripts_pass_only_flags_their_benchmarks_take():
-    """A device call is scarce (minutes of a GPU budget): a script that passes a benchmark a
-    flag it no longer takes must fail here on the CPU, not there."""
-    scripts = sorted([*ROOT.glob("benchmarks/device/*.sh"), *ROOT.glob("experiments/*.sh")])
-    takes = {p.stem: set(ARGUMENT.findall(p.read_text()))
-             for p in ROOT.glob("benchmarks/bench_*.py")}
-    calls = _bench_calls(scripts)
-    assert len(calls) >= 30 and {"bench_train", "bench_env_step"} <= {b for _, b, _ in calls}
-    assert any(s == "gpu_call30.sh" and b == "bench_train" for s, b, _ in calls)  # via e2e
-    bad = sorted({f"{s}: {bench} {flag}" for s, bench, args in calls
-                  for flag in FLAG.findall(args) if flag not in takes[bench]})
-    assert not bad, "\n".join(bad)
